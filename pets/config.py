@@ -7,7 +7,8 @@ with one ``ConfigError`` that names the key.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import yaml
@@ -108,6 +109,9 @@ class Config:
     """A built-in task (pets.tasks.TASKS) or any gymnasium id with a continuous action space."""
     seed: int = 0
     device: str = "auto"
+    threads: int | None = None
+    """Torch CPU threads. None (and no OMP_NUM_THREADS): share the cores with the other runs on
+    this machine, kept at cores // runs alive (pets/threads.py); alone, one thread per core."""
     trials: int = 15
     """MPC trials after the random ones."""
     random_trials: int = 1
@@ -136,8 +140,21 @@ def _check(condition: bool, key: str, message: str) -> None:
         raise ConfigError(f"config key '{key}': {message}")
 
 
+def _leaves(node: object, prefix: str = ""):
+    """(dotted key, value) for every field of the config tree."""
+    for f in fields(node):
+        value = getattr(node, f.name)
+        if is_dataclass(value):
+            yield from _leaves(value, f"{prefix}{f.name}.")
+        else:
+            yield f"{prefix}{f.name}", value
+
+
 def validate(cfg: Config) -> Config:
     m, p = cfg.model, cfg.planner
+    for key, value in _leaves(cfg):
+        _check(not isinstance(value, float) or math.isfinite(value), key, f"must be a finite number, got {value}")
+    _check(0 <= cfg.seed < 2**32, "seed", f"must be in [0, 2**32), got {cfg.seed}")
     _check(m.type in MODEL_TYPES, "model.type", f"must be one of {MODEL_TYPES}, got {m.type!r}")
     _check(m.activation in ACTIVATIONS, "model.activation",
            f"must be one of {ACTIVATIONS}, got {m.activation!r}")
@@ -155,6 +172,7 @@ def validate(cfg: Config) -> Config:
                        ("planner.elites", p.elites), ("planner.iterations", p.iterations),
                        ("planner.particles", p.particles), ("random_trials", cfg.random_trials)]:
         _check(value >= 1, key, f"must be at least 1, got {value}")
+    _check(cfg.threads is None or cfg.threads >= 1, "threads", f"must be at least 1, got {cfg.threads}")
     _check(cfg.trials >= 0, "trials", f"must be non-negative, got {cfg.trials}")
     _check(cfg.eval_episodes >= 0, "eval_episodes", f"must be non-negative, got {cfg.eval_episodes}")
     _check(cfg.video_every >= 0, "video_every", f"must be non-negative, got {cfg.video_every}")

@@ -113,8 +113,10 @@ class DynamicsModel(nn.Module):
                                output_scale=self.target_normalizer.std)
 
     # --- training ----------------------------------------------------------------------------
-    def fit(self, data: Transitions, generator: np.random.Generator) -> list[dict[str, float]]:
-        """Train on all ``data``; returns one flat metrics dict per epoch."""
+    def fit(self, data: Transitions, generator: np.random.Generator,
+            on_epoch: Callable[[], None] | None = None) -> list[dict[str, float]]:
+        """Train on all ``data``; returns one flat metrics dict per epoch. ``on_epoch`` is called
+        before every epoch (the trainer keeps its thread count up to date there)."""
         cfg = self.cfg
         device = self.device
         obs = torch.as_tensor(data.obs, dtype=torch.float32, device=device)
@@ -144,6 +146,8 @@ class DynamicsModel(nn.Module):
         epochs_since_improvement = 0
         history = []
         for epoch in range(cfg.max_epochs):
+            if on_epoch is not None:
+                on_epoch()
             self.ensemble.train()
             losses = []
             shuffled = generator.permuted(member_rows, axis=1)

@@ -40,18 +40,23 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
         scratch = ReplayBuffer(obs_dim, act_dim, capacity=trainer.max_steps)
         results.append(run_episode(trainer.env, trainer.agent, scratch, trainer.max_steps, seed=seed + episode,
                                    frames=frames if video and episode == 0 else None))
+    trainer.close()
+    written = None
     if video:
         if frames:
             from pets.video import write_video
 
-            write_video(video, frames, trainer.env.metadata.get("render_fps") or 30)
+            written = write_video(video, frames, trainer.env.metadata.get("render_fps") or 30)
         else:
-            print("warning: no video written (rendering failed, see the warning above)", file=sys.stderr)
+            print("no video written: off-screen rendering does not work here; the scores below stand",
+                  file=sys.stderr)
     returns = np.array([r["eval/return"] for r in results])
     summary = {"checkpoint": checkpoint.name, "trained_trials": state["next_trial"] - 1, "episodes": episodes,
                "return_mean": float(returns.mean()), "return_std": float(returns.std()),
                "returns": returns.tolist(), "plan_ms_per_step": float(np.mean([r["time/plan_ms_per_step"]
                                                                               for r in results]))}
+    if written is not None:
+        summary["video"] = str(written)
     if "eval/success" in results[0]:
         summary["success_rate"] = float(np.mean([r["eval/success"] for r in results]))
     return summary
@@ -76,8 +81,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{args.run_dir} ({summary['checkpoint']}, {summary['trained_trials']} trials trained)")
     print(f"return over {args.episodes} episodes: {summary['return_mean']:.2f} +- {summary['return_std']:.2f}"
           + (f"   success rate {summary['success_rate']:.2f}" if "success_rate" in summary else ""))
-    if args.video and args.video.exists():
-        print(f"video: {args.video}")
+    if "video" in summary:
+        print(f"video: {summary['video']}")
     if args.json:
         args.json.write_text(json.dumps(summary, indent=2) + "\n")
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -24,6 +25,10 @@ DEFAULT_CONFIG = Path(__file__).parents[1] / "configs" / "cartpole.yaml"
 COMPARED_METRICS = ("eval/return", "eval/test_return_mean", "eval/test_success_rate")
 
 
+def _one_line_warning(message, category, filename, lineno, line=None) -> str:
+    return f"warning: {message}\n"
+
+
 def main(argv: list[str] | None = None, on_start: Callable[[Path], None] | None = None) -> int:
     """``on_start(run_dir)`` is called once the run directory exists (sweeps record it)."""
     parser = argparse.ArgumentParser(prog="train.py", description=__doc__,
@@ -31,13 +36,21 @@ def main(argv: list[str] | None = None, on_start: Callable[[Path], None] | None 
     parser.add_argument("--config", default=str(DEFAULT_CONFIG), help="YAML config file")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue this run from its last good checkpoint")
     parser.add_argument("overrides", nargs="*", help="key=value overrides, e.g. planner.horizon=20")
-    args = parser.parse_args(argv)
+    args = parser.parse_intermixed_args(argv)  # options and overrides in any order
+    warnings.formatwarning = _one_line_warning
     # Build everything (and check the config, task and checkpoint) before touching the disk.
     try:
         if args.resume:
             run_dir = Path(args.resume)
+            if not run_dir.is_dir():
+                raise ConfigError(f"--resume {run_dir}: not a run directory (no such directory)")
             if not (run_dir / "config.yaml").is_file():
-                raise ConfigError(f"--resume {run_dir}: not a run directory (no config.yaml)")
+                raise ConfigError(f"--resume {run_dir}: not a run directory (no config.yaml): nothing of a run "
+                                  "was saved there; start it again with python train.py --config CONFIG [key=value]")
+            if not any((run_dir / CHECKPOINT_DIR).glob("trial_*")):
+                again = f"python train.py --config {run_dir / 'config.yaml'}"
+                raise ConfigError(f"--resume {run_dir}: nothing was saved yet (the run stopped before its first "
+                                  f"checkpoint); start it again with: {again}")
             cfg = load_config(run_dir / "config.yaml", args.overrides)
         else:
             cfg = load_config(args.config, args.overrides)
@@ -46,12 +59,10 @@ def main(argv: list[str] | None = None, on_start: Callable[[Path], None] | None 
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = Path(cfg.run_dir) / f"{task.name}__{cfg.name}__seed{cfg.seed}__{stamp}"
         trainer = Trainer(cfg, task, task.make_env, run_dir)
-        if args.resume and any((run_dir / CHECKPOINT_DIR).glob("trial_*")):
+        if args.resume:
             state, path = load_latest_checkpoint(run_dir)
             trainer.restore(state)
             print(f"resuming {run_dir} from {path.name}: next trial {trainer.next_trial}", flush=True)
-        elif args.resume:
-            print(f"{run_dir} has no checkpoint yet (it stopped in its first trial): starting it over", flush=True)
     except (ConfigError, UnsupportedTaskError, CheckpointError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -79,5 +90,6 @@ def main(argv: list[str] | None = None, on_start: Callable[[Path], None] | None 
               file=sys.stderr)
         return 130
     finally:
+        trainer.close()
         logger.close()
     return 0

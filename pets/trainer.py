@@ -10,6 +10,7 @@ from a checkpoint and continues exactly as the uninterrupted run would have.
 from __future__ import annotations
 
 import random
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -23,11 +24,13 @@ from tqdm import tqdm
 from pets.agent import MPCAgent, RandomAgent
 from pets.buffer import FIELDS, ReplayBuffer
 from pets.checkpoint import CheckpointError, save_checkpoint
-from pets.config import Config, to_yaml
+from pets.config import Config, ConfigError, to_yaml
 from pets.dynamics import DynamicsModel
 from pets.logger import Logger
+from pets.memory import check_memory
 from pets.tasks import Task, UnsupportedTaskError
-from pets.video import configure_offscreen_rendering, make_render_env, try_render
+from pets.threads import ThreadBudget
+from pets.video import choose_offscreen_backend, make_render_env, try_render
 
 
 class Agent(Protocol):
@@ -42,14 +45,27 @@ def seed_everything(seed: int) -> None:
 
 
 def resolve_device(name: str) -> torch.device:
+    """``auto``: the GPU where there is one, else the CPU. An explicit device this torch cannot
+    use is a ``ConfigError``."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
+    device = torch.device(name)
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            why = "was built without CUDA" if torch.version.cuda is None else "finds no CUDA device"
+            raise ConfigError(f"config key 'device': {name} asked for, but this torch ({torch.__version__}) {why}; "
+                              "use device=cpu or device=auto")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ConfigError(f"config key 'device': {name} asked for, but there are only "
+                              f"{torch.cuda.device_count()} CUDA devices")
+    if device.type == "mps" and not torch.backends.mps.is_available():
+        raise ConfigError(f"config key 'device': {name} asked for, but MPS is not available here; use device=cpu")
+    return device
 
 
 def run_episode(env: gym.Env, agent: Agent, buffer: ReplayBuffer, max_steps: int, seed: int | None = None,
                 frames: list[np.ndarray] | None = None, frame_stride: int = 1,
-                progress: tqdm | None = None) -> dict[str, float]:
+                progress: tqdm | None = None, on_step: Callable[[], None] | None = None) -> dict[str, float]:
     """Run one episode, storing every transition; returns its flat metrics. With ``frames``,
     every ``frame_stride``-th state is rendered into it (left empty where rendering fails)."""
     obs, _ = env.reset(seed=seed)
@@ -74,6 +90,8 @@ def run_episode(env: gym.Env, agent: Agent, buffer: ReplayBuffer, max_steps: int
         obs = next_obs
         if progress is not None:
             progress.update(1)
+        if on_step is not None:
+            on_step()
         if terminated or truncated:
             break
     metrics = {"eval/return": total, "eval/steps": steps, "time/plan_ms_per_step": 1e3 * plan_seconds / steps,
@@ -87,13 +105,19 @@ class Trainer:
     def __init__(self, cfg: Config, task: Task, make_env: Callable[..., gym.Env], run_dir: Path):
         self.cfg, self.task, self.run_dir = cfg, task, Path(run_dir)
         seed_everything(cfg.seed)  # before anything draws: weight init uses the global stream
+        self.threads = ThreadBudget(cfg.threads)  # this run's share of the cores, kept up to date
         self.device = resolve_device(cfg.device)
         self.record_video = cfg.video_every > 0
         if self.record_video:
-            configure_offscreen_rendering(gpu=self.device.type == "cuda")
-            self.env = make_render_env(make_env)
-        else:
-            self.env = make_env()
+            backend, note = choose_offscreen_backend(gpu=self.device.type == "cuda")
+            if backend is None:
+                print(f"videos off: {note}", file=sys.stderr, flush=True)
+                self.record_video = False
+        try:
+            self.env = make_render_env(make_env) if self.record_video else make_env()
+        except (gym.error.DependencyNotInstalled, ImportError) as error:
+            reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+            raise UnsupportedTaskError(f"task {task.name!r} needs a package that is not installed: {reason}") from None
         space = self.env.action_space
         if not isinstance(space, gym.spaces.Box):
             raise UnsupportedTaskError(f"task {task.name!r}: PETS plans over continuous actions, but the env's action "
@@ -103,6 +127,10 @@ class Trainer:
                                        f"{self.env.observation_space}")
         obs_dim, act_dim = self.env.observation_space.shape[0], space.shape[0]
         self.max_steps = cfg.trial_length or self.env.spec.max_episode_steps or 1000
+        # Refuse what cannot fit before allocating any of it (out: deltas + reward + termination, at most).
+        in_dim = task.obs_preprocess(torch.zeros(1, obs_dim)).shape[-1] + act_dim
+        check_memory(cfg, obs_dim, act_dim, in_dim, obs_dim + 2, (cfg.trials + cfg.random_trials) * self.max_steps,
+                     self.device)
         self.buffer = ReplayBuffer(obs_dim, act_dim,
                                    capacity=(cfg.trials + cfg.random_trials) * self.max_steps)
         self.model = DynamicsModel(
@@ -147,13 +175,19 @@ class Trainer:
                 progress.set_postfix(ret=f"{metrics['eval/return']:.1f}")
         return self.history
 
+    def close(self) -> None:
+        """Free the env (and its renderer, while the GL libraries are still loaded); leave the
+        machine's register of runs sharing the cores."""
+        self.env.close()
+        self.threads.close()
+
     def _trial(self, trial: int, progress: tqdm) -> tuple[dict[str, float], list[np.ndarray]]:
         cfg = self.cfg
         metrics: dict[str, float] = {"trial": trial}
         # Fit the model on everything collected so far (MPC trials only).
         if trial >= 1:
             fit_start = time.perf_counter()
-            epochs = self.model.fit(self.buffer.transitions(), self.fit_rng)
+            epochs = self.model.fit(self.buffer.transitions(), self.fit_rng, on_epoch=self.threads.refresh)
             self._log_epochs(epochs)
             metrics |= epochs[-1] | {"model/epochs": len(epochs), "time/train_s": time.perf_counter() - fit_start}
         # Act: random actions for the first trials, then MPC on the learned model.
@@ -163,7 +197,7 @@ class Trainer:
         if self.record_video and trial >= 1 and trial % cfg.video_every == 0:
             frames = []
         metrics |= run_episode(self.env, agent, self.buffer, self.max_steps, seed, frames, self._frame_stride(),
-                               progress)
+                               progress, on_step=self.threads.refresh)
         if frames is not None and not frames:
             self.record_video = False  # rendering failed (warned once): do not try again
         if trial >= 1 and cfg.eval_episodes:

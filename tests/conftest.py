@@ -4,6 +4,10 @@ import pytest
 import torch
 
 import pets  # noqa: F401  (registers the envs)
+from pets.video import choose_offscreen_backend
+
+# Before any test imports MuJoCo: the back end is fixed at its import.
+choose_offscreen_backend(gpu=False)
 
 
 @pytest.fixture(autouse=True)
@@ -19,9 +23,13 @@ def offscreen_rendering():
     import warnings
 
     from pets.tasks import get_task
-    from pets.video import configure_offscreen_rendering, make_render_env, try_render
+    from pets.video import make_render_env, try_render
 
-    configure_offscreen_rendering(gpu=False)
+    backend, note = choose_offscreen_backend(gpu=False)
+    if backend is None:
+        if os.environ.get("PETS_REQUIRE_RENDERING"):
+            pytest.fail(f"off-screen rendering is required here but failed: {note}")
+        pytest.skip(f"off-screen rendering does not work on this machine: {note}")
     env = make_render_env(get_task("cartpole_swingup").make_env)
     env.reset(seed=0)
     with warnings.catch_warnings(record=True) as caught:

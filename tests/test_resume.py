@@ -149,9 +149,9 @@ def test_nan_in_training_stops_with_a_message_and_keeps_the_checkpoint(tmp_path,
 
     original = DynamicsModel.fit
 
-    def poisoned_fit(self, data, generator):
+    def poisoned_fit(self, data, generator, **kwargs):
         data.next_obs[3, 0] = np.nan  # a corrupted observation reaches the model
-        return original(self, data, generator)
+        return original(self, data, generator, **kwargs)
 
     monkeypatch.setattr(DynamicsModel, "fit", poisoned_fit)
     code = train.main(["--config", str(DEBUG), f"run_dir={tmp_path}", *RUN])
