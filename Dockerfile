@@ -2,7 +2,7 @@
 #   docker build -t pets .                                           # CPU image, CPU torch wheel
 #   docker build --build-arg BASE=nvidia/cuda:12.4.1-runtime-ubuntu22.04 \
 #       --build-arg TORCH_INDEX=https://download.pytorch.org/whl/cu124 -t pets:cuda .
-#   docker build --build-arg EXTRAS="[video,sweep]" -t pets:full .   # MP4 videos and Ray sweeps
+#   docker build --build-arg EXTRAS="[video,plot,sweep]" -t pets:full .   # MP4, plots, Ray sweeps
 # A local torch wheel instead of an index (how docker/check.sh builds it where no index is
 # reachable): --build-arg TORCH=/wheels/torch-....whl --build-arg TORCH_INDEX= with the wheel's
 # folder mounted at /wheels (podman build -v DIR:/wheels:ro).
@@ -13,7 +13,8 @@ FROM ${BASE}
 # (the public index's torch==2.13.0 is the multi-GB CUDA build); empty: the public index only.
 ARG TORCH="torch==2.13.0"
 ARG TORCH_INDEX=https://download.pytorch.org/whl/cpu
-# Optional extras of the package, e.g. "[video]" (MP4 through ffmpeg) or "[video,sweep]".
+# Optional extras of the package: "[video]" (MP4 through ffmpeg), "[plot]" (pets.plot), "[sweep]"
+# (Ray), e.g. "[video,plot,sweep]". The default image trains, evaluates and writes GIFs.
 ARG EXTRAS=""
 ARG DEBIAN_FRONTEND=noninteractive
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PYTHONUNBUFFERED=1
@@ -23,7 +24,7 @@ ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PYTHONUNBUFFERED=1
 RUN apt-get update -qq \
     && apt-get install -y -qq --no-install-recommends libosmesa6 \
     && (python3 -m venv --help > /dev/null 2>&1 || apt-get install -y -qq --no-install-recommends python3 python3-venv) \
-    && rm -rf /var/lib/apt/lists/*
+    && apt-get clean && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app
 ENV VIRTUAL_ENV=/app/.venv PATH=/app/.venv/bin:$PATH

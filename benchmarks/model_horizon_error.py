@@ -29,22 +29,21 @@ from pets.buffer import ReplayBuffer  # noqa: E402
 from pets.checkpoint import load_latest_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
 from pets.dynamics import DynamicsModel  # noqa: E402
-from pets.ensemble import PlanningNetwork  # noqa: E402
-from pets.propagation import _advance, predict  # noqa: E402
+from pets.models.base import PlanningView  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
 
 
 @torch.no_grad()
-def open_loop_returns(network: PlanningNetwork, task, obs: torch.Tensor, actions: torch.Tensor,
+def open_loop_returns(model: PlanningView, task, obs: torch.Tensor, actions: torch.Tensor,
                       horizon: int) -> torch.Tensor:
     """obs ``[S, obs_dim]`` start states, actions ``[S, horizon, act]`` -> cumulative predicted
     returns ``[members, S, horizon]`` (entry k-1: the return of the first k steps)."""
-    state = obs.expand(network.members, *obs.shape)
-    steps = actions.transpose(0, 1).unsqueeze(1).expand(-1, network.members, -1, -1)
+    state = obs.expand(model.members, *obs.shape)
+    steps = actions.transpose(0, 1).unsqueeze(1).expand(-1, model.members, -1, -1)
     states = [state]
     for t in range(horizon):
-        mean, _ = predict(network, task, states[-1], steps[t])
-        states.append(_advance(network, states[-1], mean)[0])
+        mean, _ = model.distribution(states[-1], steps[t])
+        states.append(model.advance(states[-1], mean)[0])
     states = torch.stack(states)  # [horizon + 1, members, S, obs]
     rewards = task.reward_fn(states[:-1], steps, states[1:])  # [horizon, members, S]
     return rewards.permute(1, 2, 0).cumsum(-1)
@@ -82,7 +81,7 @@ def main() -> None:
     precisions = sorted({cfg.planner.precision, "float32"})
     rows = []
     for precision in precisions:
-        network = model.planning_network(getattr(torch, precision))
+        network = model.planning_view(getattr(torch, precision))
         predicted = open_loop_returns(network, task, obs[starts], action[windows], longest)
         for k in args.horizons:
             truth, guess = true_cumulative[:, k - 1], predicted[..., k - 1]

@@ -17,10 +17,11 @@ model:
   patience: 5
 planner:
   optimizer: icem
-  noise_beta: 2.0
-  population_decay: 1.25
-  keep_elites: 0.3
-  execute_best: true
+  icem:
+    noise_beta: 2.0
+    population_decay: 1.25
+    keep_elites: 0.3
+    execute_best: true
   horizon: 20
   population: 60
   elites: 6

@@ -31,17 +31,21 @@ else
         apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq podman mmdebstrap > /dev/null
     fi
     mkdir -p "$CACHE"
-    if ! podman image exists localhost/debian-py:bookworm; then
-        if [[ ! -f $CACHE/debian-py-bookworm.tar ]]; then
+    base=localhost/debian-py:bookworm-slim
+    if ! podman image exists $base; then
+        if [[ ! -f $CACHE/debian-py-bookworm-slim.tar ]]; then
+            # As debian:bookworm-slim (under python:3.11-slim): no manuals, docs or locales,
+            # also for what the Dockerfile installs later (the rules stay in /etc/dpkg).
             echo "making the base image with mmdebstrap (about 90 s)"
-            mmdebstrap --quiet --variant=minbase --include=python3,python3-venv,ca-certificates bookworm \
-                "$CACHE/debian-py-bookworm.tar.part"
-            mv "$CACHE/debian-py-bookworm.tar.part" "$CACHE/debian-py-bookworm.tar"
+            mmdebstrap --quiet --variant=minbase --include=python3,python3-venv,ca-certificates \
+                --dpkgopt='path-exclude=/usr/share/man/*' --dpkgopt='path-exclude=/usr/share/doc/*' \
+                --dpkgopt='path-include=/usr/share/doc/*/copyright' --dpkgopt='path-exclude=/usr/share/locale/*' \
+                --dpkgopt='path-exclude=/usr/share/info/*' bookworm "$CACHE/debian-py-bookworm-slim.part.tar"
+            mv "$CACHE/debian-py-bookworm-slim.part.tar" "$CACHE/debian-py-bookworm-slim.tar"
         fi
-        podman import "$CACHE/debian-py-bookworm.tar" localhost/debian-py:bookworm > /dev/null
+        podman import "$CACHE/debian-py-bookworm-slim.tar" $base > /dev/null
     fi
-    build_args+=(--isolation chroot --network host -v /etc/ssl/certs:/etc/ssl/certs:ro
-                 --build-arg BASE=localhost/debian-py:bookworm)
+    build_args+=(--isolation chroot --network host -v /etc/ssl/certs:/etc/ssl/certs:ro --build-arg BASE=$base)
     # The CPU torch wheel from this machine's pip (no index needed inside the build).
     wheels=$CACHE/wheels
     mkdir -p "$wheels"

@@ -10,7 +10,7 @@ from torch import Tensor
 
 from pets.config import PlannerConfig
 from pets.dynamics import DynamicsModel
-from pets.planners import cem_optimize, icem_optimize
+from pets.planners import OPTIMIZERS
 from pets.propagation import rollout_returns
 from pets.tasks import Task
 
@@ -27,8 +27,9 @@ class RandomAgent:
 
 
 class MPCAgent:
-    """Replans every step with CEM or iCEM; warm-starts from the last solution shifted by one
-    step (and, for iCEM, from the last step's elites shifted likewise)."""
+    """Replans every step with the optimiser ``cfg.optimizer`` names (``pets.planners.OPTIMIZERS``);
+    warm-starts from the last solution shifted by one step (and from whatever else the optimiser
+    kept, e.g. iCEM's elites, shifted likewise)."""
 
     def __init__(self, model: DynamicsModel, task: Task, cfg: PlannerConfig,
                  lower: np.ndarray, upper: np.ndarray, generator: torch.Generator):
@@ -53,11 +54,11 @@ class MPCAgent:
         over particles propagated through the model."""
         self.model.eval()
         state = torch.as_tensor(obs, dtype=torch.float32, device=self.model.device)
-        network = self.model.planning_network(self.dtype)
+        view = self.model.planning_view(self.dtype)
         cfg = self.cfg
 
         def objective(candidates: Tensor) -> Tensor:
-            return rollout_returns(network, self.task, state, candidates, mode=cfg.propagation,
+            return rollout_returns(view, self.task, state, candidates, mode=cfg.propagation,
                                    particles=cfg.particles, generator=self.generator)
         return objective
 
@@ -71,17 +72,10 @@ class MPCAgent:
             self.candidates_evaluated += len(candidates)
             return score(candidates)
 
-        common = dict(population=cfg.population, elites=cfg.elites, iterations=cfg.iterations,
-                      momentum=cfg.momentum, generator=self.generator, min_std=cfg.min_std)
-        if cfg.optimizer == "cem":
-            return cem_optimize(objective, self.mean, self.initial_std, self.lower, self.upper,
-                                **common).solution
-        result = icem_optimize(objective, self.mean, self.initial_std, self.lower, self.upper,
-                               noise_beta=cfg.noise_beta, population_decay=cfg.population_decay,
-                               keep_elites=cfg.keep_elites, previous_elites=self.previous_elites,
-                               execute_best=cfg.execute_best, **common)
-        self.previous_elites = self._shift(result.elites)
-        return result.solution
+        plan = OPTIMIZERS[cfg.optimizer](objective, self.mean, self.initial_std, self.lower, self.upper, cfg=cfg,
+                                         generator=self.generator, warm=self.previous_elites)
+        self.previous_elites = None if plan.warm is None else self._shift(plan.warm)
+        return plan.solution
 
     def _shift(self, sequences: Tensor) -> Tensor:
         """Drop the first step of ``[..., horizon, act]`` sequences; append the middle of the action range."""

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pets.dynamics import Transitions
+from pets.models.base import Transitions
 
 FIELDS = ("obs", "action", "reward", "next_obs", "terminated")
 

@@ -16,8 +16,16 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 MODEL_TYPES = ("PE", "P", "DE", "D")
-PROPAGATIONS = ("ts1", "ts_inf", "expectation", "ds", "mm")
-OPTIMIZERS = ("cem", "icem")
+# iCEM's keys sat directly under planner before each planner had a section of its own: run
+# directories written then still load (planner.noise_beta is read as planner.icem.noise_beta).
+MOVED_ICEM_KEYS = ("noise_beta", "population_decay", "keep_elites", "execute_best")
+
+
+def _moved(override: str) -> str:
+    key, value = override.split("=", 1)
+    if key.startswith("planner.") and key[len("planner."):] in MOVED_ICEM_KEYS:
+        key = "planner.icem." + key[len("planner."):]
+    return f"{key}={value}"
 PRECISIONS = ("float32", "bfloat16")
 ACTIVATIONS = ("silu", "relu", "elu", "tanh")
 
@@ -73,9 +81,21 @@ class ModelConfig:
 
 
 @dataclass(frozen=True)
+class ICEMConfig:
+    noise_beta: float = 2.0
+    """Colored-noise exponent (0 = white noise)."""
+    population_decay: float = 1.25
+    """The population shrinks by this factor each iteration."""
+    keep_elites: float = 0.3
+    """Fraction of elites carried into the next iteration and the next step."""
+    execute_best: bool = True
+    """Execute the best sequence seen (else the final elites' mean)."""
+
+
+@dataclass(frozen=True)
 class PlannerConfig:
     optimizer: str = "cem"
-    """cem (Chua et al.) or icem (Pinneri et al., 2020)."""
+    """A name in pets.planners.OPTIMIZERS: cem (Chua et al.), icem (Pinneri et al., 2020)."""
     horizon: int = 25
     """Planning horizon in env steps."""
     population: int = 400
@@ -93,14 +113,8 @@ class PlannerConfig:
     or on a GPU; states, rewards and returns stay float32 either way."""
     min_std: float = 0.0
     """Stop iterating once every sampling std is below this (0: never stop early)."""
-    noise_beta: float = 2.0
-    """icem: colored-noise exponent (0 = white noise)."""
-    population_decay: float = 1.25
-    """icem: the population shrinks by this factor each iteration."""
-    keep_elites: float = 0.3
-    """icem: fraction of elites carried into the next iteration and the next step."""
-    execute_best: bool = True
-    """icem: execute the best sequence seen (else the final elites' mean)."""
+    icem: ICEMConfig = field(default_factory=ICEMConfig)
+    """Keys of planner.optimizer=icem only."""
 
 
 @dataclass(frozen=True)
@@ -158,12 +172,16 @@ def validate(cfg: Config) -> Config:
     _check(m.type in MODEL_TYPES, "model.type", f"must be one of {MODEL_TYPES}, got {m.type!r}")
     _check(m.activation in ACTIVATIONS, "model.activation",
            f"must be one of {ACTIVATIONS}, got {m.activation!r}")
+    from pets.planners import OPTIMIZERS  # the registries (imported here: they import this module's types)
+    from pets.propagation import PROPAGATIONS
+
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
-           f"must be one of {PROPAGATIONS}, got {p.propagation!r}")
-    _check(p.optimizer in OPTIMIZERS, "planner.optimizer", f"must be one of {OPTIMIZERS}, got {p.optimizer!r}")
+           f"must be one of {tuple(PROPAGATIONS)}, got {p.propagation!r}")
+    _check(p.optimizer in OPTIMIZERS, "planner.optimizer",
+           f"must be one of {tuple(OPTIMIZERS)}, got {p.optimizer!r}")
     _check(p.precision in PRECISIONS, "planner.precision", f"must be one of {PRECISIONS}, got {p.precision!r}")
-    _check(p.population_decay >= 1.0, "planner.population_decay", "must be at least 1")
-    _check(0.0 <= p.keep_elites <= 1.0, "planner.keep_elites", "must be in [0, 1]")
+    _check(p.icem.population_decay >= 1.0, "planner.icem.population_decay", "must be at least 1")
+    _check(0.0 <= p.icem.keep_elites <= 1.0, "planner.icem.keep_elites", "must be in [0, 1]")
     _check(p.min_std >= 0.0, "planner.min_std", "must be non-negative")
     for key, value in [("model.ensemble_size", m.ensemble_size), ("model.hidden_size", m.hidden_size),
                        ("model.num_layers", m.num_layers), ("model.batch_size", m.batch_size),
@@ -218,10 +236,15 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
         if not isinstance(data, dict):
             raise ConfigError(f"config file {path} must hold a mapping of keys, not {type(data).__name__}")
         data.setdefault("name", path.stem)
+        planner = data.get("planner")
+        if isinstance(planner, dict):
+            for key in set(MOVED_ICEM_KEYS) & set(planner):
+                planner.setdefault("icem", {})[key] = planner.pop(key)
         layers.append(OmegaConf.create(data))
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"override {item!r} must look like key=value")
+    overrides = [_moved(item) for item in overrides]
     try:
         layers.append(OmegaConf.from_dotlist(list(overrides)))
         merged = OmegaConf.merge(*layers)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Callable
-from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -19,6 +18,7 @@ from torch import Tensor, nn
 
 from pets.config import ModelConfig
 from pets.ensemble import GaussianEnsemble, PlanningNetwork, gaussian_nll
+from pets.models.base import Transitions
 
 
 class Normalizer(nn.Module):
@@ -41,12 +41,29 @@ class Normalizer(nn.Module):
         return (x - self.mean) / self.std
 
 
-class Transitions(NamedTuple):
-    obs: np.ndarray  # [N, obs_dim]
-    action: np.ndarray  # [N, act_dim]
-    next_obs: np.ndarray  # [N, obs_dim]
-    reward: np.ndarray | None = None  # [N]
-    terminated: np.ndarray | None = None  # [N] bool
+class EnsembleView:
+    """The ensemble's planning view (``pets.models.base.PlanningView``): the elite members'
+    ``PlanningNetwork`` behind the model's preprocessing and output layout."""
+
+    def __init__(self, network: PlanningNetwork, obs_preprocess: Callable[[Tensor], Tensor],
+                 predicted_dims: Tensor | None, learned_reward: bool, learned_termination: bool):
+        self.network, self.obs_preprocess = network, obs_preprocess
+        self.members, self.probabilistic, self.out_dim = network.members, network.probabilistic, network.out_dim
+        # The output layout: state deltas (of the observation entries ``predicted_dims``, or of
+        # all of them, in order), then the learned reward and termination flag, if any.
+        self.predicted_dims = predicted_dims
+        self.learned_reward, self.learned_termination = learned_reward, learned_termination
+        self.predicted_count = self.out_dim - learned_reward - learned_termination
+
+    def distribution(self, obs: Tensor, action: Tensor) -> tuple[Tensor, Tensor | None]:
+        return self.network(torch.cat([self.obs_preprocess(obs), action], dim=-1))
+
+    def advance(self, obs: Tensor, out: Tensor) -> tuple[Tensor, Tensor]:
+        """Observation entries the model does not predict (a goal) stay as they are."""
+        k = self.predicted_count
+        if self.predicted_dims is None:
+            return obs + out[..., :k], out[..., k:]
+        return obs.index_add(-1, self.predicted_dims, out[..., :k]), out[..., k:]
 
 
 class DynamicsModel(nn.Module):
@@ -105,12 +122,16 @@ class DynamicsModel(nn.Module):
         return torch.cat(columns, dim=-1)
 
     def planning_network(self, dtype: torch.dtype = torch.float32) -> PlanningNetwork:
-        """The elite members, frozen for planning, with input normalisation folded in."""
-        predicted_dims = None if self.predicted_dims is None else self.predicted_dims.to(self.device)
+        """The elite members, frozen for planning, with the input normalisation and the target
+        de-normalisation folded in: network inputs ``[preprocess(obs), action]``, raw units out."""
         return PlanningNetwork(self.ensemble, self.elites, self.input_normalizer.mean, self.input_normalizer.std,
-                               dtype, learned_reward=self.learn_reward, learned_termination=self.learn_termination,
-                               predicted_dims=predicted_dims, output_shift=self.target_normalizer.mean,
-                               output_scale=self.target_normalizer.std)
+                               dtype, output_shift=self.target_normalizer.mean, output_scale=self.target_normalizer.std)
+
+    def planning_view(self, dtype: torch.dtype = torch.float32) -> EnsembleView:
+        """The model seen by the planner: raw observations and actions in, next observations out."""
+        predicted_dims = None if self.predicted_dims is None else self.predicted_dims.to(self.device)
+        return EnsembleView(self.planning_network(dtype), self.obs_preprocess, predicted_dims,
+                            self.learn_reward, self.learn_termination)
 
     # --- training ----------------------------------------------------------------------------
     def fit(self, data: Transitions, generator: np.random.Generator,

@@ -115,8 +115,7 @@ class PlanningNetwork:
     """
 
     def __init__(self, ensemble: GaussianEnsemble, members: Tensor, input_shift: Tensor,
-                 input_scale: Tensor, dtype: torch.dtype = torch.float32, *, learned_reward: bool = False,
-                 learned_termination: bool = False, predicted_dims: Tensor | None = None,
+                 input_scale: Tensor, dtype: torch.dtype = torch.float32, *,
                  output_shift: Tensor | None = None, output_scale: Tensor | None = None):
         layers = [*ensemble.hidden, ensemble.head]
         out_dim = ensemble.out_dim
@@ -145,11 +144,6 @@ class PlanningNetwork:
         self.out_dim = out_dim
         self.probabilistic = ensemble.probabilistic
         self.members = len(members)
-        # The output layout: state deltas (of the observation entries ``predicted_dims``, or of
-        # all of them, in order), then the learned reward and termination flag, if any.
-        self.learned_reward, self.learned_termination = learned_reward, learned_termination
-        self.predicted_dims = predicted_dims
-        self.predicted_count = self.out_dim - learned_reward - learned_termination
 
     def __call__(self, x: Tensor) -> tuple[Tensor, Tensor | None]:
         """Raw (unnormalised) inputs ``[members, N, in]`` fp32 -> fp32 mean, logvar ``[members, N, out]``."""

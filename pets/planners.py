@@ -1,15 +1,19 @@
 """Sampling-based trajectory optimisers, written as pure functions over an objective.
 
 ``objective(candidates [pop, horizon, act_dim]) -> values [pop]`` (higher is better).
+``OPTIMIZERS`` names them for the config (``planner.optimizer``) and gives each the same call.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import torch
 from torch import Tensor
+
+if TYPE_CHECKING:
+    from pets.config import PlannerConfig
 
 Objective = Callable[[Tensor], Tensor]
 
@@ -126,3 +130,45 @@ def icem_optimize(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor
         if min_std > 0 and std.max().item() < min_std:
             break
     return ICEMResult(best if execute_best else elite.mean(0), best, best_value, elite)
+
+
+# --- the registry ---------------------------------------------------------------------------
+class Plan(NamedTuple):
+    solution: Tensor
+    """The action sequence to execute from now ``[horizon, act_dim]``."""
+    warm: Tensor | None
+    """Sequences ``[k, horizon, act_dim]`` the optimiser wants back at the next step, shifted by
+    one step (iCEM's elites); None for optimisers that keep nothing but the mean."""
+
+
+Optimizer = Callable[..., Plan]
+"""``(objective, mean, std, lower, upper, *, cfg: PlannerConfig, generator, warm) -> Plan``:
+mean, std ``[horizon, act_dim]`` the sampling distribution warm-started from the last step's
+plan, lower / upper ``[act_dim]`` the action bounds, ``warm`` the last step's ``Plan.warm``
+(shifted). Each optimiser reads its own keys from ``cfg`` (and from its section, cfg.<name>)."""
+
+
+def _cem(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper: Tensor, *, cfg: PlannerConfig,
+         generator: torch.Generator, warm: Tensor | None) -> Plan:
+    result = cem_optimize(objective, mean, std, lower, upper, population=cfg.population, elites=cfg.elites,
+                          iterations=cfg.iterations, momentum=cfg.momentum, generator=generator,
+                          min_std=cfg.min_std)
+    return Plan(result.solution, None)
+
+
+def _icem(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper: Tensor, *, cfg: PlannerConfig,
+          generator: torch.Generator, warm: Tensor | None) -> Plan:
+    icem = cfg.icem
+    result = icem_optimize(objective, mean, std, lower, upper, population=cfg.population, elites=cfg.elites,
+                           iterations=cfg.iterations, momentum=cfg.momentum, noise_beta=icem.noise_beta,
+                           population_decay=icem.population_decay, keep_elites=icem.keep_elites,
+                           generator=generator, previous_elites=warm, execute_best=icem.execute_best,
+                           min_std=cfg.min_std)
+    return Plan(result.solution, result.elites)
+
+
+OPTIMIZERS: dict[str, Optimizer] = {
+    "cem": _cem,
+    "icem": _icem,
+}
+"""The trajectory optimisers by name (``planner.optimizer``)."""

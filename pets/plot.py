@@ -9,6 +9,7 @@ mean return against env steps with its spread over seeds (min to max) shaded.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -111,6 +112,10 @@ def main(argv: list[str] | None = None) -> int:
         print("error: no runs (no trials.jsonl) under " + " ".join(map(str, args.runs)), file=sys.stderr)
         return 2
     groups = group_runs(runs)
+    if importlib.util.find_spec("matplotlib") is None:
+        print("error: pets.plot draws with matplotlib, which is not installed: pip install -e '.[plot]'",
+              file=sys.stderr)
+        return 2
     plot(groups, args.out, args.metric, args.title)
     for label, seeds in groups.items():
         _, mean, low, high = curve(seeds, args.metric)

@@ -50,7 +50,7 @@ def test_bf16_planning_chooses_nearly_the_same_action(fitted, optimizer):
     good, and either precision may pick either.)"""
     task, model, data = fitted
     cfg = PlannerConfig(optimizer=optimizer, horizon=15, population=200, elites=20, iterations=5, particles=10)
-    network = model.planning_network(torch.float32)
+    network = model.planning_view(torch.float32)
     gaps, value_gaps = [], []
     for index in (40, 80, 120, 160, 240, 280):
         plans = []

@@ -35,7 +35,7 @@ def per_particle_returns(mode, model=None, horizon=6, particles=1, pop=400, seed
     model = model or constant_model()
     actions = torch.zeros(pop, horizon, 1)
     generator = torch.Generator().manual_seed(seed)
-    return rollout_returns(model.planning_network(), TASK, torch.zeros(1), actions, mode=mode, particles=particles,
+    return rollout_returns(model.planning_view(), TASK, torch.zeros(1), actions, mode=mode, particles=particles,
                            generator=generator)
 
 
@@ -97,7 +97,7 @@ def test_rewards_after_termination_do_not_count():
 
     task = Task("terminating", "none", step_reward, terminate_past_two)
     model = constant_model(torch.ones(4))
-    returns = rollout_returns(model.planning_network(), task, torch.zeros(1), torch.zeros(8, 5, 1), mode="ts_inf",
+    returns = rollout_returns(model.planning_view(), task, torch.zeros(1), torch.zeros(8, 5, 1), mode="ts_inf",
                               particles=4, generator=torch.Generator().manual_seed(0))
     # Steps reach 1, 2 (terminal, counted), then nothing more.
     torch.testing.assert_close(returns, torch.full((8,), 2.0))
@@ -117,11 +117,11 @@ def test_static_observation_entries_stay_fixed():
 
     task = Task("goal", "none", reward)
     for mode in ("ts_inf", "ts1", "expectation", "ds", "mm"):
-        returns = rollout_returns(model.planning_network(), task, torch.tensor([0.0, 7.0]), torch.zeros(4, 3, 1),
+        returns = rollout_returns(model.planning_view(), task, torch.tensor([0.0, 7.0]), torch.zeros(4, 3, 1),
                                   mode=mode, particles=2, generator=torch.Generator().manual_seed(0))
         torch.testing.assert_close(returns, torch.full((4,), 21.0))
     moving = Task("moving", "none", step_reward)
-    moved = rollout_returns(model.planning_network(), moving, torch.tensor([0.0, 7.0]), torch.zeros(4, 3, 1),
+    moved = rollout_returns(model.planning_view(), moving, torch.tensor([0.0, 7.0]), torch.zeros(4, 3, 1),
                             mode="ts_inf", particles=2, generator=torch.Generator().manual_seed(0))
     torch.testing.assert_close(moved, torch.full((4,), 3.0))
 
@@ -150,16 +150,16 @@ def test_distribution_sampling_draws_each_step_from_the_members_mixture():
 
 def test_distribution_sampling_evaluates_every_member_on_every_particle():
     calls = []
-    network = constant_model().planning_network()
-    original = network.__call__
+    view = constant_model().planning_view()
+    original = view.distribution
 
     class Spy:
         def __getattr__(self, name):
-            return getattr(network, name)
+            return getattr(view, name)
 
-        def __call__(self, x):
-            calls.append(x.shape)
-            return original(x)
+        def distribution(self, obs, action):
+            calls.append(torch.cat([obs, action], -1).shape)
+            return original(obs, action)
 
     rollout_returns(Spy(), TASK, torch.zeros(1), torch.zeros(3, 2, 1), mode="ds", particles=5,
                     generator=torch.Generator().manual_seed(0))
@@ -188,7 +188,7 @@ def test_moment_matching_turns_a_two_point_mixture_into_one_gaussian():
     model = constant_model(torch.tensor([1.0, -1.0]))
     task = Task("lattice", "none", lambda obs, action, next_obs: torch.cos(2 * math.pi * next_obs[..., 0]))
     kwargs = dict(particles=500, generator=torch.Generator().manual_seed(0))
-    ds = rollout_returns(model.planning_network(), task, torch.zeros(1), torch.zeros(4, 3, 1), mode="ds", **kwargs)
-    mm = rollout_returns(model.planning_network(), task, torch.zeros(1), torch.zeros(4, 3, 1), mode="mm", **kwargs)
+    ds = rollout_returns(model.planning_view(), task, torch.zeros(1), torch.zeros(4, 3, 1), mode="ds", **kwargs)
+    mm = rollout_returns(model.planning_view(), task, torch.zeros(1), torch.zeros(4, 3, 1), mode="mm", **kwargs)
     torch.testing.assert_close(ds, torch.full((4,), 3.0))
     assert (mm.abs() < 0.2).all()
