@@ -10,7 +10,7 @@ from torch import Tensor
 
 from pets.config import PlannerConfig
 from pets.dynamics import DynamicsModel
-from pets.planners import OPTIMIZERS
+from pets.optimizers import OPTIMIZERS
 from pets.propagation import rollout_returns
 from pets.tasks import Task
 
@@ -27,7 +27,7 @@ class RandomAgent:
 
 
 class MPCAgent:
-    """Replans every step with the optimiser ``cfg.optimizer`` names (``pets.planners.OPTIMIZERS``);
+    """Replans every step with the optimiser ``cfg.optimizer`` names (``pets.optimizers.OPTIMIZERS``);
     warm-starts from the last solution shifted by one step (and from whatever else the optimiser
     kept, e.g. iCEM's elites, shifted likewise)."""
 

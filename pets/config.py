@@ -95,7 +95,7 @@ class ICEMConfig:
 @dataclass(frozen=True)
 class PlannerConfig:
     optimizer: str = "cem"
-    """A name in pets.planners.OPTIMIZERS: cem (Chua et al.), icem (Pinneri et al., 2020)."""
+    """A name in pets.optimizers.OPTIMIZERS: cem (Chua et al.), icem (Pinneri et al., 2020)."""
     horizon: int = 25
     """Planning horizon in env steps."""
     population: int = 400
@@ -172,7 +172,7 @@ def validate(cfg: Config) -> Config:
     _check(m.type in MODEL_TYPES, "model.type", f"must be one of {MODEL_TYPES}, got {m.type!r}")
     _check(m.activation in ACTIVATIONS, "model.activation",
            f"must be one of {ACTIVATIONS}, got {m.activation!r}")
-    from pets.planners import OPTIMIZERS  # the registries (imported here: they import this module's types)
+    from pets.optimizers import OPTIMIZERS  # the registries, imported on use: they pull in torch and the tasks
     from pets.propagation import PROPAGATIONS
 
     _check(p.propagation in PROPAGATIONS, "planner.propagation",

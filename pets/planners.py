@@ -1,7 +1,8 @@
 """Sampling-based trajectory optimisers, written as pure functions over an objective.
 
 ``objective(candidates [pop, horizon, act_dim]) -> values [pop]`` (higher is better).
-``OPTIMIZERS`` names them for the config (``planner.optimizer``) and gives each the same call.
+``cem_plan`` and ``icem_plan`` give them the one call of ``Optimizer``, by which
+``pets.optimizers`` names them for the config.
 """
 
 from __future__ import annotations
@@ -132,7 +133,7 @@ def icem_optimize(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor
     return ICEMResult(best if execute_best else elite.mean(0), best, best_value, elite)
 
 
-# --- the registry ---------------------------------------------------------------------------
+# --- the one call every optimiser gives the agent ---------------------------------------------------------------------------
 class Plan(NamedTuple):
     solution: Tensor
     """The action sequence to execute from now ``[horizon, act_dim]``."""
@@ -148,7 +149,7 @@ plan, lower / upper ``[act_dim]`` the action bounds, ``warm`` the last step's ``
 (shifted). Each optimiser reads its own keys from ``cfg`` (and from its section, cfg.<name>)."""
 
 
-def _cem(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper: Tensor, *, cfg: PlannerConfig,
+def cem_plan(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper: Tensor, *, cfg: PlannerConfig,
          generator: torch.Generator, warm: Tensor | None) -> Plan:
     result = cem_optimize(objective, mean, std, lower, upper, population=cfg.population, elites=cfg.elites,
                           iterations=cfg.iterations, momentum=cfg.momentum, generator=generator,
@@ -156,7 +157,7 @@ def _cem(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper: 
     return Plan(result.solution, None)
 
 
-def _icem(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper: Tensor, *, cfg: PlannerConfig,
+def icem_plan(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper: Tensor, *, cfg: PlannerConfig,
           generator: torch.Generator, warm: Tensor | None) -> Plan:
     icem = cfg.icem
     result = icem_optimize(objective, mean, std, lower, upper, population=cfg.population, elites=cfg.elites,
@@ -165,10 +166,3 @@ def _icem(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper:
                            generator=generator, previous_elites=warm, execute_best=icem.execute_best,
                            min_std=cfg.min_std)
     return Plan(result.solution, result.elites)
-
-
-OPTIMIZERS: dict[str, Optimizer] = {
-    "cem": _cem,
-    "icem": _icem,
-}
-"""The trajectory optimisers by name (``planner.optimizer``)."""
