@@ -133,7 +133,7 @@ def icem_optimize(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor
     return ICEMResult(best if execute_best else elite.mean(0), best, best_value, elite)
 
 
-# --- the one call every optimiser gives the agent ---------------------------------------------------------------------------
+# --- the one call every optimiser gives the agent ---------------------------------------
 class Plan(NamedTuple):
     solution: Tensor
     """The action sequence to execute from now ``[horizon, act_dim]``."""
