@@ -262,10 +262,6 @@ def to_yaml(cfg: Config) -> str:
 
 
 def flatten(cfg: Config) -> dict[str, int | float | str | bool]:
-    """``{"model.lr": 0.001, ...}``: every leaf under its dotted key; None becomes "None"."""
-    flat = {}
-    for key, value in OmegaConf.to_container(OmegaConf.structured(cfg)).items():
-        items = value.items() if isinstance(value, dict) else [(None, value)]
-        for sub_key, leaf in items:
-            flat[key if sub_key is None else f"{key}.{sub_key}"] = "None" if leaf is None else leaf
-    return flat
+    """``{"model.lr": 0.001, "planner.icem.noise_beta": 2.0, ...}``: every leaf under its dotted
+    key; None becomes "None"."""
+    return {key: "None" if value is None else value for key, value in _leaves(cfg)}
