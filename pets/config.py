@@ -93,6 +93,18 @@ class ICEMConfig:
 
 
 @dataclass(frozen=True)
+class MPPIConfig:
+    temperature: float = 1.0
+    """lambda: candidates are weighted by softmax(return / temperature), in the task's return units."""
+    noise_std: float = 0.5
+    """Std of the perturbations, as a fraction of half the action range."""
+    smoothing_window: int = 5
+    """Savitzky-Golay filter over the nominal sequence after each update (odd; 1: none)."""
+    smoothing_order: int = 2
+    """Degree of the filter's polynomial (below the window)."""
+
+
+@dataclass(frozen=True)
 class PlannerConfig:
     optimizer: str = "cem"
     """A name in pets.optimizers.OPTIMIZERS: cem (Chua et al.), icem (Pinneri et al., 2020)."""
@@ -115,6 +127,8 @@ class PlannerConfig:
     """Stop iterating once every sampling std is below this (0: never stop early)."""
     icem: ICEMConfig = field(default_factory=ICEMConfig)
     """Keys of planner.optimizer=icem only."""
+    mppi: MPPIConfig = field(default_factory=MPPIConfig)
+    """Keys of planner.optimizer=mppi only (it also uses population and iterations)."""
 
 
 @dataclass(frozen=True)
@@ -183,6 +197,12 @@ def validate(cfg: Config) -> Config:
     _check(p.icem.population_decay >= 1.0, "planner.icem.population_decay", "must be at least 1")
     _check(0.0 <= p.icem.keep_elites <= 1.0, "planner.icem.keep_elites", "must be in [0, 1]")
     _check(p.min_std >= 0.0, "planner.min_std", "must be non-negative")
+    _check(p.mppi.temperature > 0, "planner.mppi.temperature", "must be positive")
+    _check(p.mppi.noise_std > 0, "planner.mppi.noise_std", "must be positive")
+    _check(p.mppi.smoothing_window >= 1 and p.mppi.smoothing_window % 2 == 1, "planner.mppi.smoothing_window",
+           f"must be odd and at least 1, got {p.mppi.smoothing_window}")
+    _check(0 <= p.mppi.smoothing_order < p.mppi.smoothing_window or p.mppi.smoothing_window == 1,
+           "planner.mppi.smoothing_order", "must be non-negative and below planner.mppi.smoothing_window")
     for key, value in [("model.ensemble_size", m.ensemble_size), ("model.hidden_size", m.hidden_size),
                        ("model.num_layers", m.num_layers), ("model.batch_size", m.batch_size),
                        ("model.max_epochs", m.max_epochs), ("model.patience", m.patience),
