@@ -85,6 +85,8 @@ VARIANTS = {
     "icem fp32": {"optimizer": "icem", "precision": "float32"},
     "icem bf16": {"optimizer": "icem", "precision": "bfloat16"},
     "icem bf16 early-exit": {"optimizer": "icem", "precision": "bfloat16", "min_std": 0.05},
+    "mppi fp32": {"optimizer": "mppi", "precision": "float32"},
+    "mppi bf16": {"optimizer": "mppi", "precision": "bfloat16"},
 }
 
 
