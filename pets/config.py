@@ -139,7 +139,8 @@ class Config:
     device: str = "auto"
     threads: int | None = None
     """Torch CPU threads. None (and no OMP_NUM_THREADS): share the cores with the other runs on
-    this machine, kept at cores // runs alive (pets/threads.py); alone, one thread per core."""
+    this machine, kept at cores // runs alive (pets/threads.py); alone, one thread per core. Set
+    it where runs must agree bit for bit: another thread count changes the float sums."""
     trials: int = 15
     """MPC trials after the random ones."""
     random_trials: int = 1

@@ -8,7 +8,10 @@ registers itself in a per-user folder, and every half second (on the main thread
 steps and epochs) it sets its threads to ``cores // runs alive``. One run alone keeps every
 core; two on two cores take one thread each and lose nothing to spinning.
 
-``threads=N`` or ``OMP_NUM_THREADS`` in the environment fix the count instead.
+``threads=N`` or ``OMP_NUM_THREADS`` in the environment fix the count instead. Fix it for runs
+that must agree bit for bit (a rerun, a resumed run against an uninterrupted one): torch's float
+sums depend on the thread count in their last bits, and over a run those bits grow into
+different trajectories.
 """
 
 from __future__ import annotations

@@ -8,6 +8,10 @@ from pets.video import choose_offscreen_backend
 
 # Before any test imports MuJoCo: the back end is fixed at its import.
 choose_offscreen_backend(gpu=False)
+# Runs the tests start as subprocesses keep a fixed thread count (the shared default follows the
+# runs alive, and another count changes the last bits of float sums: runs compared bit for bit
+# must use the same count).
+os.environ.setdefault("OMP_NUM_THREADS", str(torch.get_num_threads()))
 
 
 @pytest.fixture(autouse=True)

@@ -30,19 +30,23 @@ def test_normalizer_standardises():
 
 
 def test_fit_learns_and_picks_elites_by_holdout():
-    cfg = ModelConfig(type="PE", ensemble_size=3, num_elites=2, hidden_size=32, num_layers=2,
-                      max_epochs=30, batch_size=64)
+    """Four members, two elites; members 1 and 3 are kept from learning (their gradients are
+    zeroed), so the elites must be exactly members 0 and 2."""
+    cfg = ModelConfig(type="PE", ensemble_size=4, num_elites=2, hidden_size=32, num_layers=2,
+                      max_epochs=15, batch_size=64)
     model = DynamicsModel(2, 1, cfg)
-    data = linear_system(2000)
+    frozen = torch.tensor([1.0, 0.0, 1.0, 0.0])  # 1: learns
+    for parameter in model.ensemble.parameters():
+        if parameter.dim() >= 2 and parameter.shape[0] == 4:
+            parameter.register_hook(lambda grad: grad * frozen.view(-1, *[1] * (grad.dim() - 1)))
+    data = linear_system(1000)
     history = model.fit(data, np.random.default_rng(0))
-    assert history[-1]["model/holdout_mse_best"] < 0.1 * history[0]["model/holdout_mse"] or \
-        history[-1]["model/holdout_mse_best"] < 1e-3
-    # Elites are the members with the lowest holdout error, in order.
+    assert history[-1]["model/member_0/holdout_mse"] < 0.1 * history[-1]["model/member_1/holdout_mse"]
+    assert sorted(model.elites.tolist()) == [0, 2]
+    # The learning members did learn.
     obs = torch.as_tensor(data.obs)
-    x = model.inputs(obs, torch.as_tensor(data.action))
-    mse, _ = model.evaluate(x, torch.as_tensor(data.next_obs) - obs)
-    assert len(model.elites) == 2
-    assert set(model.elites.tolist()) <= set(torch.argsort(mse)[:3].tolist())
+    mse, _ = model.evaluate(model.inputs(obs, torch.as_tensor(data.action)), torch.as_tensor(data.next_obs) - obs)
+    assert mse[1] > 10 * max(mse[0], mse[2]) and mse[3] > 10 * max(mse[0], mse[2])
 
 
 def test_bootstrap_gives_each_member_its_own_resample(monkeypatch):
