@@ -19,10 +19,10 @@ ARG EXTRAS=""
 ARG DEBIAN_FRONTEND=noninteractive
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1 PYTHONUNBUFFERED=1
 
-# Off-screen MuJoCo rendering: OSMesa on CPU (CUDA images bring EGL with the driver), and a
+# Off-screen MuJoCo rendering: OSMesa on CPU, the EGL loader for a GPU's driver, and a
 # Python with venv where the base image has none (CUDA images).
 RUN apt-get update -qq \
-    && apt-get install -y -qq --no-install-recommends libosmesa6 \
+    && apt-get install -y -qq --no-install-recommends libosmesa6 libegl1 \
     && (python3 -m venv --help > /dev/null 2>&1 || apt-get install -y -qq --no-install-recommends python3 python3-venv) \
     && apt-get clean && rm -rf /var/lib/apt/lists/*
 

@@ -66,6 +66,11 @@ echo "built in ${build_s} s; image size $(python3 -c "print(f'{$size / 1e9:.2f} 
 echo "== the image's entry point on the debug preset (runs folder: $RUNS)"
 args=(--config configs/debug.yaml progress=false)
 if ! $engine run --rm -v "$RUNS:/app/runs" "$TAG" "${args[@]}" 2> /tmp/pets-docker-run.err; then
+    if [[ $engine != podman ]] || ! grep -q "setrlimit" /tmp/pets-docker-run.err; then
+        cat /tmp/pets-docker-run.err
+        echo "FAIL: the container's run failed"
+        exit 1
+    fi
     echo "($engine run failed: $(tail -1 /tmp/pets-docker-run.err); running the container's root with chroot)"
     container=$(podman create -v "$RUNS:/app/runs" "$TAG" "${args[@]}")
     trap 'podman umount "$container" > /dev/null; podman rm "$container" > /dev/null' EXIT

@@ -258,9 +258,9 @@ def load_config(path: str | Path | None = None, overrides: list[str] | tuple[str
             raise ConfigError(f"config file {path} must hold a mapping of keys, not {type(data).__name__}")
         data.setdefault("name", path.stem)
         planner = data.get("planner")
-        if isinstance(planner, dict):
-            for key in set(MOVED_ICEM_KEYS) & set(planner):
-                planner.setdefault("icem", {})[key] = planner.pop(key)
+        if isinstance(planner, dict) and set(MOVED_ICEM_KEYS) & set(planner):
+            moved = {key: planner.pop(key) for key in set(MOVED_ICEM_KEYS) & set(planner)}
+            planner["icem"] = moved | (planner.get("icem") or {})  # an explicit planner.icem wins
         layers.append(OmegaConf.create(data))
     for item in overrides:
         if "=" not in item:

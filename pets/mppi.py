@@ -60,7 +60,8 @@ def mppi_optimize(objective: Objective, nominal: Tensor, lower: Tensor, upper: T
             continue  # every candidate diverged: keep the nominal sequence
         weights = torch.softmax(returns / temperature, dim=0)
         nominal = nominal + torch.einsum("p,pha->ha", weights, candidates - nominal)
-        nominal = savgol_smooth(nominal, smoothing_window, smoothing_order)
+        # The filter's weights are partly negative (order >= 2): it can overshoot the bounds.
+        nominal = torch.clamp(savgol_smooth(nominal, smoothing_window, smoothing_order), lower, upper)
     return nominal
 
 

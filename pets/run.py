@@ -60,8 +60,12 @@ def main(argv: list[str] | None = None, on_start: Callable[[Path], None] | None 
             run_dir = Path(cfg.run_dir) / f"{task.name}__{cfg.name}__seed{cfg.seed}__{stamp}"
         trainer = Trainer(cfg, task, task.make_env, run_dir)
         if args.resume:
-            state, path = load_latest_checkpoint(run_dir)
-            trainer.restore(state)
+            try:
+                state, path = load_latest_checkpoint(run_dir)
+                trainer.restore(state)
+            except BaseException:
+                trainer.close()
+                raise
             print(f"resuming {run_dir} from {path.name}: next trial {trainer.next_trial}", flush=True)
     except (ConfigError, UnsupportedTaskError, CheckpointError) as error:
         print(f"error: {error}", file=sys.stderr)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 
+TORCH_DEFAULT_THREADS = torch.get_num_threads()  # one per physical core, as torch chose at import
 REGISTRY = Path(tempfile.gettempdir()) / f"pets-runs-{os.getuid() if hasattr(os, 'getuid') else 'user'}"
 
 
@@ -65,7 +66,7 @@ class ThreadBudget:
 
     def __init__(self, threads: int | None, registry: Path = REGISTRY, interval_s: float = 0.5):
         self.registry, self.interval_s = registry, interval_s
-        self.cores = usable_cores()
+        self.cores = min(usable_cores(), TORCH_DEFAULT_THREADS)
         self.shared = threads is None and "OMP_NUM_THREADS" not in os.environ
         self.next_check = 0.0
         self.entry: Path | None = None

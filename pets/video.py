@@ -147,7 +147,8 @@ def write_video(path: Path, frames: list[np.ndarray], fps: float) -> Path:
     path written."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if path.suffix.lower() != ".gif" and importlib.util.find_spec("imageio_ffmpeg") is None:
+    if path.suffix.lower() != ".gif" and (importlib.util.find_spec("imageio") is None
+                                          or importlib.util.find_spec("imageio_ffmpeg") is None):
         print(f"{path.suffix} needs imageio-ffmpeg (pip install -e '.[video]'): writing a GIF instead",
               file=sys.stderr)
         path = path.with_suffix(".gif")

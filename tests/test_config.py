@@ -77,3 +77,18 @@ def test_halfcheetah_paper_config_has_chua_et_al_settings():
     m, p = cfg.model, cfg.planner
     assert (cfg.task, m.members, m.num_layers, m.hidden_size) == ("halfcheetah", 5, 4, 200)
     assert (p.optimizer, p.population, p.elites, p.horizon, p.particles, p.iterations) == ("cem", 500, 50, 30, 20, 5)
+
+
+def test_a_run_directory_from_before_the_planner_sections_still_loads(tmp_path):
+    """iCEM's keys sat directly under planner in config.yaml files written before the planner sections."""
+    old = tmp_path / "config.yaml"
+    old.write_text("name: cartpole\nplanner:\n  optimizer: icem\n  noise_beta: 0.5\n  keep_elites: 0.1\n")
+    cfg = load_config(old, ["planner.population_decay=1.5"])
+    assert (cfg.planner.icem.noise_beta, cfg.planner.icem.keep_elites, cfg.planner.icem.population_decay) == \
+        (0.5, 0.1, 1.5)
+    both = tmp_path / "both.yaml"
+    both.write_text("planner:\n  noise_beta: 0.5\n  icem:\n    noise_beta: 1.0\n")
+    assert load_config(both).planner.icem.noise_beta == 1.0  # the explicit section wins
+    null = tmp_path / "null.yaml"
+    null.write_text("planner:\n  noise_beta: 0.5\n  icem: null\n")
+    assert load_config(null).planner.icem.noise_beta == 0.5

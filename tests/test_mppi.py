@@ -72,6 +72,7 @@ def test_mppi_respects_the_bounds_and_skips_nan():
 
     result = run_mppi(objective, window=5)
     assert all(((s >= -1) & (s <= 1)).all() for s in samples)
+    assert ((result >= -1) & (result <= 1)).all()  # smoothing overshoots a sequence at the bound
     assert torch.isfinite(result).all() and (result > 0.85).all()
 
 
