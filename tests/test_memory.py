@@ -9,7 +9,7 @@ import pytest
 
 ROOT = Path(__file__).parents[1]
 MEASURE = """
-import gc, json, resource, sys
+import gc, json, resource, sys, threading, time
 import torch
 import pets
 from pets.config import load_config
@@ -25,13 +25,31 @@ score = trainer.agent.objective(obs)
 act_dim = trainer.env.action_space.shape[0]
 score(torch.zeros(4, cfg.planner.horizon, act_dim))  # kernels and allocator warmed up
 gc.collect()
-peak_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-with open("/proc/self/statm") as statm:
-    resident = int(statm.read().split()[1]) * resource.getpagesize()
+page = resource.getpagesize()
+
+
+def resident() -> int:
+    with open("/proc/self/statm") as statm:
+        return int(statm.read().split()[1]) * page
+
+
+# The resident set sampled every millisecond during the call (its tensors live for most of it):
+# unlike the process's high-water mark, this does not depend on what start-up once allocated.
+before, samples, running = resident(), [], True
+
+
+def sample() -> None:
+    while running:
+        samples.append(resident())
+        time.sleep(0.001)
+
+
+sampler = threading.Thread(target=sample)
+sampler.start()
 score(torch.rand(cfg.planner.population, cfg.planner.horizon, act_dim, generator=torch.Generator().manual_seed(0)))
-peak_after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-assert peak_after > peak_before, "the planning call set no new peak: make it bigger"
-peak = peak_after - resident
+running = False
+sampler.join()
+peak = max(samples) - before
 obs_dim = trainer.env.observation_space.shape[0]
 print(json.dumps({"measured": peak, "estimate": planning_bytes(cfg, obs_dim, act_dim, obs_dim + 2)}))
 """
