@@ -66,13 +66,32 @@ class EnsembleView:
         return obs.index_add(-1, self.predicted_dims, out[..., :k]), out[..., k:]
 
 
+def holdout_mask(n: int, ratio: float, salt: int = 0) -> np.ndarray:
+    """``[n]`` bool: which of transitions ``0 .. n-1`` are held out for early stopping and the
+    choice of elites. Transition ``i``'s answer depends on ``i`` (and ``salt``) alone, so it is
+    the same in every fit however much data follows: no fit early-stops on data an earlier fit
+    trained on. A golden-ratio (Weyl) sequence spreads the held-out share evenly over time.
+    At least one transition is held out and one trained on once there are two."""
+    position = (np.arange(n) * 0.6180339887498949 + salt * 0.7548776662466927) % 1.0
+    mask = position < ratio
+    if n >= 2 and not mask.any():
+        mask[np.argmin(position)] = True
+    if n >= 2 and mask.all():
+        mask[np.argmax(position)] = False
+    if n < 2:
+        mask[:] = False
+    return mask
+
+
 class DynamicsModel(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, cfg: ModelConfig,
                  obs_preprocess: Callable[[Tensor], Tensor] = lambda obs: obs,
                  learn_reward: bool = False, learn_termination: bool = False,
-                 static_obs: tuple[int, ...] = ()):
+                 static_obs: tuple[int, ...] = (), holdout_salt: int = 0):
         super().__init__()
         self.cfg = cfg
+        self.holdout_salt = holdout_salt
+        """Varies which transitions are held out (``holdout_mask``) between runs (the trainer passes its seed)."""
         self.obs_dim, self.act_dim = obs_dim, act_dim
         self.learn_reward, self.learn_termination = learn_reward, learn_termination
         # Observation entries that do not change within an episode (goals) are not predicted.
@@ -140,13 +159,18 @@ class DynamicsModel(nn.Module):
         before every epoch (the trainer keeps its thread count up to date there)."""
         cfg = self.cfg
         device = self.device
+        for name, values in data._asdict().items():
+            if values is not None and not np.isfinite(values).all():
+                row = int(np.flatnonzero(~np.isfinite(values).reshape(len(values), -1).all(1))[0])
+                raise FloatingPointError(f"the model's training data is non-finite (NaN or inf in {name} of "
+                                         f"transition {row}); check the env's observations and rewards")
         obs = torch.as_tensor(data.obs, dtype=torch.float32, device=device)
         action = torch.as_tensor(data.action, dtype=torch.float32, device=device)
         target = self.targets(data, obs)
         n = len(obs)
-        order = generator.permutation(n)
-        n_holdout = min(max(int(round(n * cfg.holdout_ratio)), 1), n - 1) if n > 1 else 0
-        holdout, train = order[:n_holdout], order[n_holdout:]
+        mask = holdout_mask(n, cfg.holdout_ratio, self.holdout_salt)
+        holdout, train = np.flatnonzero(mask), np.flatnonzero(~mask)
+        n_holdout = len(holdout)
 
         with torch.no_grad():
             self.input_normalizer.fit(self.inputs_raw(obs[train], action[train]))

@@ -136,7 +136,7 @@ class Trainer:
         self.model = DynamicsModel(
             obs_dim, act_dim, cfg.model, task.obs_preprocess, learn_reward=task.reward_fn is None,
             learn_termination=task.termination_fn is None and cfg.model.learn_termination,
-            static_obs=task.static_obs).to(self.device)
+            static_obs=task.static_obs, holdout_salt=cfg.seed).to(self.device)
         # Independent, reproducible streams for each consumer of randomness.
         self.fit_rng = np.random.default_rng([cfg.seed, 1])
         self.random_agent = RandomAgent(space.low, space.high, np.random.default_rng([cfg.seed, 2]))

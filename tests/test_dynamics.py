@@ -88,7 +88,7 @@ def test_nan_in_data_stops_with_a_clear_error():
     data = linear_system(200)
     data.next_obs[5, 0] = np.nan
     model = DynamicsModel(2, 1, ModelConfig(hidden_size=8, num_layers=1, max_epochs=2))
-    with pytest.raises(FloatingPointError, match="non-finite loss"):
+    with pytest.raises(FloatingPointError, match="non-finite .*next_obs of transition 5"):
         model.fit(data, np.random.default_rng(0))
 
 
@@ -113,3 +113,36 @@ def test_normalised_targets_fit_a_small_output_beside_a_large_one():
         relative_errors[normalize] = error
     assert relative_errors[True][1] < 0.1
     assert relative_errors[True][1] < 0.2 * relative_errors[False][1]
+
+
+def test_the_holdout_split_is_fixed_per_transition_across_fits():
+    from pets.dynamics import holdout_mask
+
+    first, later = holdout_mask(1000, 0.1, salt=3), holdout_mask(5000, 0.1, salt=3)
+    assert np.array_equal(first, later[:1000])  # a transition held out stays held out
+    assert abs(later.mean() - 0.1) < 0.005 and abs(first[:100].mean() - 0.1) < 0.02  # spread evenly
+    assert not np.array_equal(holdout_mask(1000, 0.1, salt=4), first)  # seeds differ
+    assert holdout_mask(2, 0.1).tolist().count(True) == 1 and not holdout_mask(1, 0.1).any()
+
+
+def test_fit_trains_only_on_transitions_outside_the_holdout(monkeypatch):
+    from pets.dynamics import holdout_mask
+
+    cfg = ModelConfig(type="DE", ensemble_size=2, hidden_size=8, num_layers=1, max_epochs=2, batch_size=10_000,
+                      bootstrap=False)
+    model = DynamicsModel(2, 1, cfg, holdout_salt=7)
+    data = linear_system(300)
+    seen = []
+    original = model.ensemble.loss
+
+    def spy(x, target, coef):
+        seen.append(x.detach().clone())
+        return original(x, target, coef)
+
+    monkeypatch.setattr(model.ensemble, "loss", spy)
+    model.fit(data, np.random.default_rng(0))
+    inputs = model.inputs(torch.as_tensor(data.obs), torch.as_tensor(data.action))
+    held_out = inputs[torch.as_tensor(holdout_mask(300, cfg.holdout_ratio, 7))]
+    trained = seen[0][0]
+    assert len(trained) == 300 - len(held_out)
+    assert not (torch.cdist(held_out, trained).min(1).values < 1e-6).any()

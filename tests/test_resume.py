@@ -157,7 +157,7 @@ def test_nan_in_training_stops_with_a_message_and_keeps_the_checkpoint(tmp_path,
     code = train.main(["--config", str(DEBUG), f"run_dir={tmp_path}", *RUN])
     assert code == 1
     err = capsys.readouterr().err
-    assert "non-finite loss" in err and "--resume" in err and "Traceback" not in err
+    assert "non-finite" in err and "--resume" in err and "Traceback" not in err
     run_dir = only_run(tmp_path)
     state, path = load_latest_checkpoint(run_dir)
     assert path == checkpoint_path(run_dir, 0) and len(state["buffer"]["obs"]) == 60
