@@ -28,8 +28,8 @@ sys.path.insert(0, str(ROOT))
 from pets.buffer import ReplayBuffer  # noqa: E402
 from pets.checkpoint import load_latest_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
-from pets.dynamics import DynamicsModel  # noqa: E402
 from pets.models.base import PlanningView  # noqa: E402
+from pets.models.ensemble import EnsembleModel  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
 
 
@@ -65,7 +65,7 @@ def main() -> None:
     state, path = load_latest_checkpoint(args.run)
     data = ReplayBuffer.load(args.run / "buffer.npz").transitions()
     obs_dim, act_dim = data.obs.shape[1], data.action.shape[1]
-    model = DynamicsModel(obs_dim, act_dim, cfg.model, task.obs_preprocess, static_obs=task.static_obs)
+    model = EnsembleModel(obs_dim, act_dim, cfg.model, task.obs_preprocess, static_obs=task.static_obs)
     model.load_state_dict(state["model"])
 
     length = cfg.trial_length or task.make_env().spec.max_episode_steps  # as the trainer's trials

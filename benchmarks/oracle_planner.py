@@ -29,11 +29,10 @@ from mujoco import rollout
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pets.agent import MPCAgent  # noqa: E402
-from pets.buffer import ReplayBuffer  # noqa: E402
 from pets.config import load_config  # noqa: E402
+from pets.control.mpc import MPCAgent  # noqa: E402
+from pets.rollout import run_episode, scratch_buffer  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
-from pets.trainer import run_episode  # noqa: E402
 
 STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
@@ -90,10 +89,8 @@ def main() -> None:
         if not np.allclose(obs, np.concatenate([sim.data.qpos, sim.data.qvel])):
             parser.error(f"task {cfg.task!r}: its observation is not qpos ++ qvel, which this oracle needs")
         agent = SimulatorAgent(env, task, cfg.planner, torch.Generator().manual_seed(cfg.seed), args.threads)
-        results = []
-        for episode in range(args.episodes):
-            scratch = ReplayBuffer(env.observation_space.shape[0], env.action_space.shape[0], capacity=args.steps)
-            results.append(run_episode(env, agent, scratch, args.steps, seed=20_000 + episode))
+        results = [run_episode(env, agent, scratch_buffer(env, args.steps), args.steps, seed=20_000 + episode)
+                   for episode in range(args.episodes)]
         rows.append({"variant": variant, "returns": [r["eval/return"] for r in results],
                      "return_mean": float(np.mean([r["eval/return"] for r in results])),
                      "plan_ms_per_step": float(np.mean([r["time/plan_ms_per_step"] for r in results]))})

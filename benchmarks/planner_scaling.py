@@ -26,11 +26,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import pets  # noqa: E402,F401
-from pets.agent import MPCAgent  # noqa: E402
 from pets.buffer import ReplayBuffer  # noqa: E402
-from pets.config import load_config  # noqa: E402
-from pets.tasks import get_task  # noqa: E402
-from pets.trainer import Trainer, run_episode  # noqa: E402
+from pets.build import Parts, build  # noqa: E402
+from pets.config import Config, load_config  # noqa: E402
+from pets.control.mpc import MPCAgent  # noqa: E402
+from pets.rollout import run_episode, scratch_buffer  # noqa: E402
+from pets.tasks import Task, get_task  # noqa: E402
 
 
 def main() -> None:
@@ -47,20 +48,20 @@ def main() -> None:
     data = ReplayBuffer.load(args.run / "buffer.npz")
     fits = {}
 
-    def fitted(model_overrides: tuple[str, ...]) -> tuple[Trainer, dict]:
-        """A trainer whose model is fitted from scratch on all the run's data."""
+    def fitted(model_overrides: tuple[str, ...]) -> tuple[Config, Task, Parts, dict]:
+        """A run's parts, its model fitted from scratch on all the run's data."""
         if model_overrides not in fits:
             cfg = load_config(args.run / "config.yaml", ["video_every=0", "progress=false", *model_overrides])
             task = get_task(cfg.task)
-            trainer = Trainer(cfg, task, task.make_env, args.out / "scratch")
+            parts = build(cfg, task)
             start = time.perf_counter()
-            epochs = trainer.model.fit(data.transitions(), np.random.default_rng([cfg.seed, 1]))
+            epochs = parts.model.fit(data.transitions(), np.random.default_rng([cfg.seed, 1]))
             fit = {"fit_s": time.perf_counter() - start, "epochs": len(epochs),
                    "elite_holdout_mse": epochs[-1]["model/elite/holdout_mse"]}
             print(f"model {' '.join(model_overrides) or 'default'}: fitted on {len(data)} transitions in "
                   f"{fit['fit_s']:.0f} s ({fit['epochs']} epochs, elite holdout MSE "
                   f"{fit['elite_holdout_mse']:.4f})", flush=True)
-            fits[model_overrides] = trainer, fit
+            fits[model_overrides] = cfg, task, parts, fit
         return fits[model_overrides]
 
     rows = []
@@ -68,17 +69,13 @@ def main() -> None:
         overrides = [] if variant == "default" else variant.split()
         if any(not item.startswith(("planner.", "model.")) for item in overrides):
             parser.error(f"--variant {variant!r}: only planner.* and model.* keys may vary")
-        trainer, fit = fitted(tuple(item for item in overrides if item.startswith("model.")))
-        cfg = trainer.cfg
-        task = trainer.task
-        space = trainer.env.action_space
+        cfg, task, parts, fit = fitted(tuple(item for item in overrides if item.startswith("model.")))
+        space = parts.env.action_space
         planner_cfg = load_config(args.run / "config.yaml", overrides).planner
-        agent = MPCAgent(trainer.model, task, planner_cfg, space.low, space.high,
-                         torch.Generator(trainer.device).manual_seed(cfg.seed))
-        results = []
-        for episode in range(args.episodes):
-            scratch = ReplayBuffer(data.data["obs"].shape[1], data.data["action"].shape[1], capacity=args.steps)
-            results.append(run_episode(trainer.env, agent, scratch, args.steps, seed=20_000 + episode))
+        agent = MPCAgent(parts.model, task, planner_cfg, space.low, space.high,
+                         torch.Generator(parts.device).manual_seed(cfg.seed))
+        results = [run_episode(parts.env, agent, scratch_buffer(parts.env, args.steps), args.steps,
+                               seed=20_000 + episode) for episode in range(args.episodes)]
         per_step = [r["eval/return"] / r["eval/steps"] for r in results]
         rows.append({"variant": variant, "return_per_step": float(np.mean(per_step)),
                      "return_per_step_episodes": per_step,

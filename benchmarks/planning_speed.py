@@ -35,10 +35,10 @@ from torch.profiler import ProfilerActivity, profile
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pets.agent import MPCAgent  # noqa: E402
 from pets.config import Config, load_config  # noqa: E402
-from pets.dynamics import DynamicsModel  # noqa: E402
-from pets.planners import cem_optimize  # noqa: E402
+from pets.control.mpc import MPCAgent  # noqa: E402
+from pets.models.ensemble import EnsembleModel  # noqa: E402
+from pets.planning.cem import cem_optimize  # noqa: E402
 from pets.tasks import Task, get_task  # noqa: E402
 
 MATMUL_OPS = {"aten::baddbmm", "aten::bmm", "aten::mm", "aten::addmm", "aten::matmul"}
@@ -91,7 +91,7 @@ VARIANTS = {
 
 
 # --- the plain baseline ---------------------------------------------------------------------
-def plain_ts_returns(model: DynamicsModel, task: Task, obs: torch.Tensor, actions: torch.Tensor,
+def plain_ts_returns(model: EnsembleModel, task: Task, obs: torch.Tensor, actions: torch.Tensor,
                      particles: int, generator: torch.Generator) -> torch.Tensor:
     """TS-inf written the obvious way: per step, normalise, run the elites through the full
     model module, draw noise, compute the reward."""
@@ -141,7 +141,7 @@ class PlainAgent:
 
 
 # --- measurement ------------------------------------------------------------------------------
-def flops_per_row(model: DynamicsModel) -> int:
+def flops_per_row(model: EnsembleModel) -> int:
     layers = [*model.ensemble.hidden, model.ensemble.head]
     return sum(2 * layer.weight.shape[1] * layer.weight.shape[2] for layer in layers)
 
@@ -151,7 +151,7 @@ def measure(case: str, variant: str, seconds: float, warmup: int, profile_steps:
     overrides = VARIANTS[variant]
     planner_cfg = cfg.planner if overrides is None else dataclasses.replace(cfg.planner, **overrides)
     torch.manual_seed(0)
-    model = DynamicsModel(obs_dim, act_dim, cfg.model, task.obs_preprocess)
+    model = EnsembleModel(obs_dim, act_dim, cfg.model, task.obs_preprocess)
     model.eval()
     lower, upper = -np.ones(act_dim), np.ones(act_dim)
     generator = torch.Generator().manual_seed(0)

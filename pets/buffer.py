@@ -6,6 +6,7 @@ import os
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from pets.models.base import Transitions
 
@@ -38,6 +39,18 @@ class ReplayBuffer:
     def transitions(self) -> Transitions:
         return Transitions(*(self.data[key][: self.size] for key in ("obs", "action", "next_obs", "reward",
                                                                    "terminated")))
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """The stored transitions, one tensor per field (for checkpoints)."""
+        return {key: torch.from_numpy(self.data[key][: self.size].copy()) for key in FIELDS}
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        size = len(state["obs"])
+        if size > self.capacity:
+            raise ValueError(f"it holds {size} transitions, more than this config's {self.capacity}")
+        for key in FIELDS:
+            self.data[key][:size] = state[key].numpy()
+        self.size = size
 
     def save(self, path: str | Path) -> None:
         """Atomic: write beside the target, then rename over it."""

@@ -15,7 +15,6 @@ import yaml
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-MODEL_TYPES = ("PE", "P", "DE", "D")
 # iCEM's keys sat directly under planner before each planner had a section of its own: run
 # directories written then still load (planner.noise_beta is read as planner.icem.noise_beta).
 MOVED_ICEM_KEYS = ("noise_beta", "population_decay", "keep_elites", "execute_best")
@@ -107,7 +106,7 @@ class MPPIConfig:
 @dataclass(frozen=True)
 class PlannerConfig:
     optimizer: str = "cem"
-    """A name in pets.optimizers.OPTIMIZERS: cem (Chua et al.), icem (Pinneri et al., 2020)."""
+    """A name in pets.planning.OPTIMIZERS: cem (Chua et al.), icem (Pinneri et al., 2020)."""
     horizon: int = 25
     """Planning horizon in env steps."""
     population: int = 400
@@ -184,12 +183,13 @@ def validate(cfg: Config) -> Config:
     for key, value in _leaves(cfg):
         _check(not isinstance(value, float) or math.isfinite(value), key, f"must be a finite number, got {value}")
     _check(0 <= cfg.seed < 2**32, "seed", f"must be in [0, 2**32), got {cfg.seed}")
-    _check(m.type in MODEL_TYPES, "model.type", f"must be one of {MODEL_TYPES}, got {m.type!r}")
     _check(m.activation in ACTIVATIONS, "model.activation",
            f"must be one of {ACTIVATIONS}, got {m.activation!r}")
-    from pets.optimizers import OPTIMIZERS  # the registries, imported on use: they pull in torch and the tasks
-    from pets.propagation import PROPAGATIONS
+    from pets.models import MODELS  # the registries, imported on use: they pull in torch and the tasks
+    from pets.planning import OPTIMIZERS
+    from pets.planning.propagation import PROPAGATIONS
 
+    _check(m.type in MODELS, "model.type", f"must be one of {tuple(MODELS)}, got {m.type!r}")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
            f"must be one of {tuple(PROPAGATIONS)}, got {p.propagation!r}")
     _check(p.optimizer in OPTIMIZERS, "planner.optimizer",

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 import pets  # noqa: F401  (registers pets/ envs)
-from pets.buffer import ReplayBuffer
+from pets.build import build
 from pets.checkpoint import CheckpointError, load_latest_checkpoint
 from pets.config import ConfigError, load_config
+from pets.rollout import FrameRecorder, run_episode, scratch_buffer
 from pets.tasks import UnsupportedTaskError, get_task
-from pets.trainer import Trainer, run_episode
 
 
 def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | None = None) -> dict[str, float]:
@@ -27,26 +27,27 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
     run_dir = Path(run_dir)
     if not (run_dir / "config.yaml").is_file():
         raise ConfigError(f"{run_dir} is not a run directory (no config.yaml)")
-    # The trainer builds the env, model and agent exactly as training did; video_every only
-    # decides whether its env renders.
-    cfg = load_config(run_dir / "config.yaml", [f"video_every={1 if video else 0}", "progress=false"])
+    cfg = load_config(run_dir / "config.yaml", ["progress=false"])
     task = get_task(cfg.task)
-    trainer = Trainer(cfg, task, task.make_env, run_dir)
     state, checkpoint = load_latest_checkpoint(run_dir)
-    trainer.restore(state)
-    obs_dim, act_dim = trainer.buffer.data["obs"].shape[1], trainer.buffer.data["action"].shape[1]
-    results, frames = [], []
-    for episode in range(episodes):
-        scratch = ReplayBuffer(obs_dim, act_dim, capacity=trainer.max_steps)
-        results.append(run_episode(trainer.env, trainer.agent, scratch, trainer.max_steps, seed=seed + episode,
-                                   frames=frames if video and episode == 0 else None))
-    trainer.close()
+    parts = build(cfg, task, render=video is not None)  # env, model and agent as training built them
+    try:
+        parts.model.load_state_dict(state["model"])
+        results, recorder = [], FrameRecorder() if parts.record_video else None
+        for episode in range(episodes):
+            callbacks = [recorder] if recorder and episode == 0 else []
+            results.append(run_episode(parts.env, parts.agent, scratch_buffer(parts.env, parts.max_steps),
+                                       parts.max_steps, seed=seed + episode, callbacks=callbacks))
+        fps = parts.env.metadata.get("render_fps") or 30
+    finally:
+        parts.env.close()
+        parts.threads.close()
     written = None
     if video:
-        if frames:
+        if recorder and recorder.frames:
             from pets.video import write_video
 
-            written = write_video(video, frames, trainer.env.metadata.get("render_fps") or 30)
+            written = write_video(video, recorder.frames, fps)
         else:
             print("no video written: off-screen rendering does not work here; the scores below stand",
                   file=sys.stderr)

@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pets  # noqa: F401  (registers pets/ envs)
+from pets.build import build
 from pets.checkpoint import CHECKPOINT_DIR, CheckpointError, load_latest_checkpoint
 from pets.config import ConfigError, flatten, load_config, to_yaml
 from pets.logger import Logger
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None, on_start: Callable[[Path], None] | None 
         if not args.resume:
             stamp = time.strftime("%Y%m%d-%H%M%S")
             run_dir = Path(cfg.run_dir) / f"{task.name}__{cfg.name}__seed{cfg.seed}__{stamp}"
-        trainer = Trainer(cfg, task, task.make_env, run_dir)
+        trainer = Trainer(cfg, build(cfg, task), run_dir)
         if args.resume:
             try:
                 state, path = load_latest_checkpoint(run_dir)

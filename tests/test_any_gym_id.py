@@ -5,12 +5,12 @@ import pytest
 import torch
 
 import train
-from pets.agent import RandomAgent
 from pets.buffer import ReplayBuffer
 from pets.config import ModelConfig
-from pets.dynamics import DynamicsModel
+from pets.control.random import RandomAgent
+from pets.models.ensemble import EnsembleModel
+from pets.rollout import run_episode
 from pets.tasks import get_task
-from pets.trainer import run_episode
 
 
 def test_unknown_id_is_one_clear_error(tmp_path, capsys):
@@ -37,7 +37,7 @@ def test_generic_id_learns_the_reward(tmp_path):
     agent = RandomAgent(env.action_space.low, env.action_space.high, np.random.default_rng(0))
     for episode in range(6):
         run_episode(env, agent, buffer, 200, seed=episode)
-    model = DynamicsModel(3, 1, ModelConfig(hidden_size=128, num_layers=3, max_epochs=60, patience=10, batch_size=64),
+    model = EnsembleModel(3, 1, ModelConfig(hidden_size=128, num_layers=3, max_epochs=60, patience=10, batch_size=64),
                           learn_reward=True)
     data = buffer.transitions()
     train_rows, test_rows = slice(0, 1000), slice(1000, 1200)

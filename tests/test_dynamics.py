@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from pets.config import ModelConfig
-from pets.dynamics import DynamicsModel, Normalizer, Transitions
+from pets.models.ensemble import EnsembleModel, Normalizer, Transitions
 
 
 def linear_system(n: int, seed: int = 0) -> Transitions:
@@ -34,7 +34,7 @@ def test_fit_learns_and_picks_elites_by_holdout():
     zeroed), so the elites must be exactly members 0 and 2."""
     cfg = ModelConfig(type="PE", ensemble_size=4, num_elites=2, hidden_size=32, num_layers=2,
                       max_epochs=15, batch_size=64)
-    model = DynamicsModel(2, 1, cfg)
+    model = EnsembleModel(2, 1, cfg)
     frozen = torch.tensor([1.0, 0.0, 1.0, 0.0])  # 1: learns
     for parameter in model.ensemble.parameters():
         if parameter.dim() >= 2 and parameter.shape[0] == 4:
@@ -53,7 +53,7 @@ def test_bootstrap_gives_each_member_its_own_resample(monkeypatch):
     cfg = ModelConfig(type="DE", ensemble_size=4, hidden_size=8, num_layers=1, max_epochs=1,
                       batch_size=10_000)
     seen = []
-    model = DynamicsModel(2, 1, cfg)
+    model = EnsembleModel(2, 1, cfg)
     original = model.ensemble.loss
 
     def spy(x, target, coef):
@@ -75,7 +75,7 @@ def test_without_bootstrap_members_see_the_same_data(monkeypatch):
     cfg = ModelConfig(type="DE", ensemble_size=2, hidden_size=8, num_layers=1, max_epochs=1,
                       batch_size=10_000, bootstrap=False)
     seen = []
-    model = DynamicsModel(2, 1, cfg)
+    model = EnsembleModel(2, 1, cfg)
     original = model.ensemble.loss
     monkeypatch.setattr(model.ensemble, "loss",
                         lambda x, t, c: seen.append(x.detach().clone()) or original(x, t, c))
@@ -87,7 +87,7 @@ def test_without_bootstrap_members_see_the_same_data(monkeypatch):
 def test_nan_in_data_stops_with_a_clear_error():
     data = linear_system(200)
     data.next_obs[5, 0] = np.nan
-    model = DynamicsModel(2, 1, ModelConfig(hidden_size=8, num_layers=1, max_epochs=2))
+    model = EnsembleModel(2, 1, ModelConfig(hidden_size=8, num_layers=1, max_epochs=2))
     with pytest.raises(FloatingPointError, match="non-finite .*next_obs of transition 5"):
         model.fit(data, np.random.default_rng(0))
 
@@ -105,7 +105,7 @@ def test_normalised_targets_fit_a_small_output_beside_a_large_one():
         torch.manual_seed(0)
         cfg = ModelConfig(type="DE", ensemble_size=1, hidden_size=32, num_layers=2, max_epochs=40,
                           batch_size=64, normalize_targets=normalize)
-        model = DynamicsModel(2, 1, cfg)
+        model = EnsembleModel(2, 1, cfg)
         model.fit(data, np.random.default_rng(0))
         with torch.no_grad():
             mean, _ = model.predict_delta(torch.as_tensor(obs)[None], torch.as_tensor(action)[None])
@@ -116,7 +116,7 @@ def test_normalised_targets_fit_a_small_output_beside_a_large_one():
 
 
 def test_the_holdout_split_is_fixed_per_transition_across_fits():
-    from pets.dynamics import holdout_mask
+    from pets.models.ensemble import holdout_mask
 
     first, later = holdout_mask(1000, 0.1, salt=3), holdout_mask(5000, 0.1, salt=3)
     assert np.array_equal(first, later[:1000])  # a transition held out stays held out
@@ -126,11 +126,11 @@ def test_the_holdout_split_is_fixed_per_transition_across_fits():
 
 
 def test_fit_trains_only_on_transitions_outside_the_holdout(monkeypatch):
-    from pets.dynamics import holdout_mask
+    from pets.models.ensemble import holdout_mask
 
     cfg = ModelConfig(type="DE", ensemble_size=2, hidden_size=8, num_layers=1, max_epochs=2, batch_size=10_000,
                       bootstrap=False)
-    model = DynamicsModel(2, 1, cfg, holdout_salt=7)
+    model = EnsembleModel(2, 1, cfg, holdout_salt=7)
     data = linear_system(300)
     seen = []
     original = model.ensemble.loss

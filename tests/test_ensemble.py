@@ -4,7 +4,7 @@ import pytest
 import torch
 from torch.nn import functional as F
 
-from pets.ensemble import EnsembleLinear, GaussianEnsemble, gaussian_nll
+from pets.models.gaussian_mlp import EnsembleLinear, GaussianEnsemble, gaussian_nll
 
 
 def make_ensemble(**kwargs):
@@ -92,11 +92,11 @@ def test_learned_bounds_get_gradient_and_fixed_ones_do_not():
 @pytest.mark.parametrize("probabilistic", [True, False])
 def test_planning_network_equals_the_model_with_normalisation_folded_in(probabilistic):
     from pets.config import ModelConfig
-    from pets.dynamics import DynamicsModel
+    from pets.models.ensemble import EnsembleModel
 
     cfg = ModelConfig(type="PE" if probabilistic else "DE", ensemble_size=4, num_elites=2, hidden_size=16,
                       num_layers=2, normalize_targets=True, init_max_logvar=-1.0, init_min_logvar=-3.0)
-    model = DynamicsModel(3, 2, cfg)
+    model = EnsembleModel(3, 2, cfg)
     with torch.no_grad():
         model.input_normalizer.mean.copy_(torch.tensor([0.5, -1.0, 2.0, 0.1, 0.0]))
         model.input_normalizer.std.copy_(torch.tensor([2.0, 0.5, 3.0, 1.0, 0.2]))
@@ -118,9 +118,9 @@ def test_planning_network_equals_the_model_with_normalisation_folded_in(probabil
 @pytest.mark.parametrize("activation", ["silu", "relu", "elu", "tanh"])
 def test_planning_network_matches_for_every_activation(activation):
     from pets.config import ModelConfig
-    from pets.dynamics import DynamicsModel
+    from pets.models.ensemble import EnsembleModel
 
-    model = DynamicsModel(3, 1, ModelConfig(ensemble_size=2, hidden_size=8, num_layers=2, activation=activation))
+    model = EnsembleModel(3, 1, ModelConfig(ensemble_size=2, hidden_size=8, num_layers=2, activation=activation))
     obs, action = torch.randn(2, 5, 3), torch.randn(2, 5, 1)
     expected, _ = model.predict_delta(obs, action, model.elites)
     mean, _ = model.planning_network()(torch.cat([obs, action], dim=-1))

@@ -15,14 +15,15 @@ import pets
 from pets.config import load_config
 from pets.memory import planning_bytes
 from pets.tasks import get_task
+from pets.build import build
 from pets.trainer import Trainer
 
 cfg = load_config(sys.argv[1], sys.argv[3:])
 task = get_task(cfg.task)
-trainer = Trainer(cfg, task, task.make_env, sys.argv[2])
-obs, _ = trainer.env.reset(seed=0)
-score = trainer.agent.objective(obs)
-act_dim = trainer.env.action_space.shape[0]
+trainer = Trainer(cfg, build(cfg, task), sys.argv[2])
+obs, _ = trainer.parts.env.reset(seed=0)
+score = trainer.parts.agent.objective(obs)
+act_dim = trainer.parts.env.action_space.shape[0]
 score(torch.zeros(4, cfg.planner.horizon, act_dim))  # kernels and allocator warmed up
 gc.collect()
 page = resource.getpagesize()
@@ -50,7 +51,7 @@ score(torch.rand(cfg.planner.population, cfg.planner.horizon, act_dim, generator
 running = False
 sampler.join()
 peak = max(samples) - before
-obs_dim = trainer.env.observation_space.shape[0]
+obs_dim = trainer.parts.env.observation_space.shape[0]
 print(json.dumps({"measured": peak, "estimate": planning_bytes(cfg, obs_dim, act_dim, obs_dim + 2)}))
 """
 

@@ -7,7 +7,7 @@ import numpy as np
 import torch
 
 import train
-from pets.mppi import mppi_optimize, savgol_smooth
+from pets.planning.mppi import mppi_optimize, savgol_smooth
 
 DEBUG = str(Path(__file__).parents[1] / "configs" / "debug.yaml")
 

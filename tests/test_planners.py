@@ -1,6 +1,6 @@
 import torch
 
-from pets.planners import cem_optimize, colored_noise, icem_optimize
+from pets.planning.cem import cem_optimize, colored_noise, icem_optimize
 
 
 def quadratic(target):

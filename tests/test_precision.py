@@ -7,13 +7,14 @@ import numpy as np
 import pytest
 import torch
 
-from pets.agent import MPCAgent, RandomAgent
 from pets.buffer import ReplayBuffer
 from pets.config import ModelConfig, PlannerConfig
-from pets.dynamics import DynamicsModel
-from pets.propagation import rollout_returns
+from pets.control.mpc import MPCAgent
+from pets.control.random import RandomAgent
+from pets.models.ensemble import EnsembleModel
+from pets.planning.propagation import rollout_returns
+from pets.rollout import run_episode
 from pets.tasks import get_task
-from pets.trainer import run_episode
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +26,7 @@ def fitted():
     agent = RandomAgent(env.action_space.low, env.action_space.high, np.random.default_rng(0))
     for episode in range(3):
         run_episode(env, agent, buffer, 200, seed=episode)
-    model = DynamicsModel(4, 1, ModelConfig(hidden_size=64, num_layers=3, max_epochs=20), task.obs_preprocess)
+    model = EnsembleModel(4, 1, ModelConfig(hidden_size=64, num_layers=3, max_epochs=20), task.obs_preprocess)
     model.fit(buffer.transitions(), np.random.default_rng(0))
     return task, model, buffer.transitions()
 

@@ -5,17 +5,17 @@ import math
 import torch
 
 from pets.config import ModelConfig
-from pets.dynamics import DynamicsModel
-from pets.propagation import rollout_returns
+from pets.models.ensemble import EnsembleModel
+from pets.planning.propagation import rollout_returns
 from pets.tasks import Task
 
 OFFSETS = torch.tensor([1.0, 10.0, 100.0, 1000.0])
 
 
-def constant_model(offsets=OFFSETS, probabilistic=False) -> DynamicsModel:
+def constant_model(offsets=OFFSETS, probabilistic=False) -> EnsembleModel:
     cfg = ModelConfig(type="PE" if probabilistic else "DE", ensemble_size=len(offsets),
                       hidden_size=4, num_layers=1)
-    model = DynamicsModel(1, 1, cfg)
+    model = EnsembleModel(1, 1, cfg)
     with torch.no_grad():
         model.ensemble.head.weight.zero_()
         model.ensemble.head.bias.zero_()
@@ -106,7 +106,7 @@ def test_rewards_after_termination_do_not_count():
 def test_static_observation_entries_stay_fixed():
     """A goal entry is not predicted: the model has one output less and planning keeps it."""
     cfg = ModelConfig(type="DE", ensemble_size=2, hidden_size=4, num_layers=1)
-    model = DynamicsModel(2, 1, cfg, static_obs=(1,))
+    model = EnsembleModel(2, 1, cfg, static_obs=(1,))
     assert model.ensemble.out_dim == 1
     with torch.no_grad():
         model.ensemble.head.weight.zero_()
@@ -167,7 +167,7 @@ def test_distribution_sampling_evaluates_every_member_on_every_particle():
 
 
 def test_moment_matching_preserves_the_first_two_moments_per_candidate():
-    from pets.propagation import match_moments
+    from pets.planning.propagation import match_moments
 
     generator = torch.Generator().manual_seed(0)
     particles = torch.randn(7, 5, 3, generator=generator) * torch.tensor([1.0, 10.0, 0.1]) + 4.0

@@ -15,6 +15,7 @@ import pytest
 import torch
 
 import train
+from pets.build import build
 from pets.checkpoint import CheckpointError, checkpoint_path, load_checkpoint, load_latest_checkpoint
 from pets.config import load_config
 from pets.tasks import get_task
@@ -77,7 +78,7 @@ def test_sigkill_mid_trial_then_resume_matches_an_uninterrupted_run(tmp_path):
 def make_trainer(run_dir: Path, *overrides: str) -> Trainer:
     cfg = load_config(DEBUG, [*RUN, "trials=2", "trial_length=20", *overrides])
     task = get_task(cfg.task)
-    return Trainer(cfg, task, task.make_env, run_dir)
+    return Trainer(cfg, build(cfg, task), run_dir)
 
 
 def test_a_corrupt_newest_checkpoint_falls_back_to_the_previous_one(tmp_path):
@@ -145,15 +146,15 @@ def test_disk_full_while_checkpointing_keeps_the_last_good_checkpoint(tmp_path, 
 
 
 def test_nan_in_training_stops_with_a_message_and_keeps_the_checkpoint(tmp_path, monkeypatch, capsys):
-    from pets.dynamics import DynamicsModel
+    from pets.models.ensemble import EnsembleModel
 
-    original = DynamicsModel.fit
+    original = EnsembleModel.fit
 
     def poisoned_fit(self, data, generator, **kwargs):
         data.next_obs[3, 0] = np.nan  # a corrupted observation reaches the model
         return original(self, data, generator, **kwargs)
 
-    monkeypatch.setattr(DynamicsModel, "fit", poisoned_fit)
+    monkeypatch.setattr(EnsembleModel, "fit", poisoned_fit)
     code = train.main(["--config", str(DEBUG), f"run_dir={tmp_path}", *RUN])
     assert code == 1
     err = capsys.readouterr().err

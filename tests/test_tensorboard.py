@@ -86,7 +86,8 @@ def test_a_video_of_the_episode(offscreen_rendering, short_run):
 
 
 def test_a_run_without_working_rendering_warns_and_goes_on(tmp_path, monkeypatch):
-    import pets.trainer
+    import pets.build
+    import pets.rollout
 
     def broken(env):
         import warnings
@@ -94,9 +95,9 @@ def test_a_run_without_working_rendering_warns_and_goes_on(tmp_path, monkeypatch
         warnings.warn("off-screen rendering failed (test)", stacklevel=2)
         return None
 
-    monkeypatch.setattr(pets.trainer, "try_render", broken)
+    monkeypatch.setattr(pets.rollout, "try_render", broken)
     # A back end that loads but fails to render (the probe itself said yes).
-    monkeypatch.setattr(pets.trainer, "choose_offscreen_backend", lambda gpu: ("osmesa", "test"))
+    monkeypatch.setattr(pets.build, "choose_offscreen_backend", lambda gpu: ("osmesa", "test"))
     with pytest.warns(UserWarning, match="rendering failed"):
         assert train.main(["--config", str(DEBUG), f"run_dir={tmp_path}", "trials=2", "video_every=1",
                            "progress=false"]) == 0

@@ -9,6 +9,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 import train
 from pets.buffer import ReplayBuffer
+from pets.build import build
 from pets.config import load_config
 from pets.tasks import TASKS, get_task
 from pets.trainer import Trainer
@@ -19,7 +20,7 @@ CONFIGS = Path(__file__).parents[1] / "configs"
 def run_trainer(overrides, tmp_path):
     cfg = load_config(CONFIGS / "debug.yaml", overrides)
     task = get_task(cfg.task)
-    trainer = Trainer(cfg, task, task.make_env, tmp_path)
+    trainer = Trainer(cfg, build(cfg, task), tmp_path)
     return trainer, trainer.run()
 
 
@@ -53,7 +54,7 @@ def test_same_seed_same_actions(tmp_path):
     first, a = run_trainer(["seed=3"], tmp_path / "a")
     second, b = run_trainer(["seed=3"], tmp_path / "b")
     _, c = run_trainer(["seed=4"], tmp_path / "c")
-    actions = [t.buffer.transitions().action for t in (first, second)]
+    actions = [t.parts.buffer.transitions().action for t in (first, second)]
     np.testing.assert_array_equal(actions[0], actions[1])
     assert [r["eval/return"] for r in a] == [r["eval/return"] for r in b]
     assert [r["eval/return"] for r in a] != [r["eval/return"] for r in c]
@@ -83,7 +84,7 @@ def test_every_builtin_task_runs_two_tiny_trials(name, tmp_path):
     assert [r["trial"] for r in history] == [0, 1]
     assert all(np.isfinite(r["eval/return"]) for r in history)
     assert np.isfinite(history[-1]["eval/test_return_mean"])
-    assert len(trainer.buffer) == sum(r["eval/steps"] for r in history)  # evaluation data is not kept
+    assert len(trainer.parts.buffer) == sum(r["eval/steps"] for r in history)  # evaluation data is not kept
     if name == "fetch_reach":
         assert "eval/success" in history[-1] and 0 <= history[-1]["eval/test_success_rate"] <= 1
 

@@ -5,7 +5,7 @@ inference-only object that, for a batch of states and actions, gives the distrib
 model's output and turns a (sampled) output into the next state and any learned extras. The
 view owns the model's preprocessing (e.g. sin/cos of angles) and its output layout (which
 observation entries are predicted as deltas, whether a reward or termination flag follows);
-propagation (``pets.propagation``) sees nothing else of the model, and the task contributes
+propagation (``pets.planning.propagation``) sees nothing else of the model, and the task contributes
 only its reward and termination functions.
 """
 

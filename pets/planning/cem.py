@@ -2,7 +2,7 @@
 
 ``objective(candidates [pop, horizon, act_dim]) -> values [pop]`` (higher is better).
 ``cem_plan`` and ``icem_plan`` give them the one call of ``Optimizer``, by which
-``pets.optimizers`` names them for the config.
+``pets.planning`` names them for the config.
 """
 
 from __future__ import annotations

@@ -17,8 +17,8 @@ import torch
 from torch import Tensor, nn
 
 from pets.config import ModelConfig
-from pets.ensemble import GaussianEnsemble, PlanningNetwork, gaussian_nll
 from pets.models.base import Transitions
+from pets.models.gaussian_mlp import GaussianEnsemble, PlanningNetwork, gaussian_nll
 
 
 class Normalizer(nn.Module):
@@ -83,7 +83,7 @@ def holdout_mask(n: int, ratio: float, salt: int = 0) -> np.ndarray:
     return mask
 
 
-class DynamicsModel(nn.Module):
+class EnsembleModel(nn.Module):
     def __init__(self, obs_dim: int, act_dim: int, cfg: ModelConfig,
                  obs_preprocess: Callable[[Tensor], Tensor] = lambda obs: obs,
                  learn_reward: bool = False, learn_termination: bool = False,
@@ -148,6 +148,7 @@ class DynamicsModel(nn.Module):
 
     def planning_view(self, dtype: torch.dtype = torch.float32) -> EnsembleView:
         """The model seen by the planner: raw observations and actions in, next observations out."""
+        self.eval()
         predicted_dims = None if self.predicted_dims is None else self.predicted_dims.to(self.device)
         return EnsembleView(self.planning_network(dtype), self.obs_preprocess, predicted_dims,
                             self.learn_reward, self.learn_termination)

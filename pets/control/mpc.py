@@ -1,33 +1,23 @@
-"""Agents: model-predictive control with CEM, and uniform random actions."""
+"""Model-predictive control: any optimiser (pets.planning.OPTIMIZERS) over any model's planning view."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor
 
 from pets.config import PlannerConfig
-from pets.dynamics import DynamicsModel
-from pets.optimizers import OPTIMIZERS
-from pets.propagation import rollout_returns
+from pets.models.base import DynamicsModel
+from pets.planning import OPTIMIZERS
+from pets.planning.propagation import rollout_returns
 from pets.tasks import Task
 
 
-class RandomAgent:
-    def __init__(self, lower: np.ndarray, upper: np.ndarray, generator: np.random.Generator):
-        self.lower, self.upper, self.generator = lower, upper, generator
-
-    def reset(self) -> None:
-        pass
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        return self.generator.uniform(self.lower, self.upper)
-
-
 class MPCAgent:
-    """Replans every step with the optimiser ``cfg.optimizer`` names (``pets.optimizers.OPTIMIZERS``);
+    """Replans every step with the optimiser ``cfg.optimizer`` names (``pets.planning.OPTIMIZERS``);
     warm-starts from the last solution shifted by one step (and from whatever else the optimiser
     kept, e.g. iCEM's elites, shifted likewise)."""
 
@@ -49,10 +39,17 @@ class MPCAgent:
         self.mean = self.middle.clone()
         self.previous_elites = None
 
+    def state_dict(self) -> dict[str, Any]:
+        """What outlives an episode: the planner's random stream and the candidates counted."""
+        return {"candidates_evaluated": self.candidates_evaluated, "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.candidates_evaluated = int(state["candidates_evaluated"])
+        self.generator.set_state(state["generator"])
+
     def objective(self, obs: np.ndarray) -> Callable[[Tensor], Tensor]:
         """Scores candidate sequences ``[n, horizon, act_dim]`` from ``obs``: their mean return
         over particles propagated through the model."""
-        self.model.eval()
         state = torch.as_tensor(obs, dtype=torch.float32, device=self.model.device)
         view = self.model.planning_view(self.dtype)
         cfg = self.cfg

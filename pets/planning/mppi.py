@@ -20,7 +20,7 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from pets.planners import Objective, Plan
+from pets.planning.cem import Objective, Plan
 
 if TYPE_CHECKING:
     from pets.config import PlannerConfig
@@ -67,7 +67,7 @@ def mppi_optimize(objective: Objective, nominal: Tensor, lower: Tensor, upper: T
 
 def mppi_plan(objective: Objective, mean: Tensor, std: Tensor, lower: Tensor, upper: Tensor, *,
               cfg: PlannerConfig, generator: torch.Generator, warm: Tensor | None) -> Plan:
-    """The registry's call (``pets.planners.Optimizer``): noise std ``cfg.mppi.noise_std`` times
+    """The registry's call (``pets.planning.cem.Optimizer``): noise std ``cfg.mppi.noise_std`` times
     half the action range; ``std`` and ``warm`` are not used (MPPI keeps only its nominal sequence,
     which the agent warm-starts by shifting)."""
     m = cfg.mppi
