@@ -26,7 +26,6 @@ def _moved(override: str) -> str:
         key = "planner.icem." + key[len("planner."):]
     return f"{key}={value}"
 PRECISIONS = ("float32", "bfloat16")
-ACTIVATIONS = ("silu", "relu", "elu", "tanh")
 
 
 class ConfigError(ValueError):
@@ -183,13 +182,15 @@ def validate(cfg: Config) -> Config:
     for key, value in _leaves(cfg):
         _check(not isinstance(value, float) or math.isfinite(value), key, f"must be a finite number, got {value}")
     _check(0 <= cfg.seed < 2**32, "seed", f"must be in [0, 2**32), got {cfg.seed}")
-    _check(m.activation in ACTIVATIONS, "model.activation",
-           f"must be one of {ACTIVATIONS}, got {m.activation!r}")
-    from pets.models import MODELS  # the registries, imported on use: they pull in torch and the tasks
+    # The registries, imported on use (they pull in torch and the tasks, and import this module).
+    from pets.models import MODELS
+    from pets.models.gaussian_mlp import ACTIVATIONS
     from pets.planning import OPTIMIZERS
     from pets.planning.propagation import PROPAGATIONS
 
     _check(m.type in MODELS, "model.type", f"must be one of {tuple(MODELS)}, got {m.type!r}")
+    _check(m.activation in ACTIVATIONS, "model.activation",
+           f"must be one of {tuple(ACTIVATIONS)}, got {m.activation!r}")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
            f"must be one of {tuple(PROPAGATIONS)}, got {p.propagation!r}")
     _check(p.optimizer in OPTIMIZERS, "planner.optimizer",
