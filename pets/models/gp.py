@@ -1,0 +1,126 @@
+"""Gaussian-process dynamics: exact GPs with squared-exponential ARD kernels, one per output,
+and their prediction at a Gaussian input by exact moment matching (PILCO; Deisenroth &
+Rasmussen, ICML 2011; Deisenroth, Fox & Rasmussen, TPAMI 2015).
+
+Output ``a`` has kernel ``k_a(x, x') = s_a^2 exp(-(x - x')^T L_a^-1 (x - x') / 2)`` with
+``L_a = diag(l_a^2)``, noise variance ``n_a^2`` and zero prior mean (the targets are state
+differences: the prior next state is the current one). At an input ``x ~ N(mu, S)`` the
+prediction ``f(x)`` is not Gaussian; ``moment_match`` gives its exact mean, covariance and the
+input-output covariance ``cov[x, f(x)]``, which is what PILCO chains through the horizon.
+
+All math is float64 and batched over outputs (``[E, ...]``); nothing loops over data points.
+Hyperparameter fitting lives elsewhere; this module takes them as given.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+from torch import Tensor
+
+
+class GPParameters(NamedTuple):
+    log_lengthscales: Tensor
+    """``[E, D]``: log l_a per output and input dimension."""
+    log_signal_std: Tensor
+    """``[E]``: log s_a."""
+    log_noise_std: Tensor
+    """``[E]``: log n_a."""
+
+
+class Moments(NamedTuple):
+    mean: Tensor
+    """``[E]``: E[f(x)]."""
+    covariance: Tensor
+    """``[E, E]``: cov[f(x)], the model's own uncertainty (and the noise) included."""
+    input_output: Tensor
+    """``[D, E]``: cov[x, f(x)]."""
+
+
+def se_kernel(a: Tensor, b: Tensor, params: GPParameters) -> Tensor:
+    """``a [N, D]``, ``b [M, D]`` -> ``[E, N, M]`` kernel matrices, one per output."""
+    inverse_lengths = torch.exp(-params.log_lengthscales)[:, None, :]  # [E, 1, D]
+    squared = torch.cdist(a[None] * inverse_lengths, b[None] * inverse_lengths).square()
+    return torch.exp(2 * params.log_signal_std)[:, None, None] * torch.exp(-0.5 * squared)
+
+
+class ExactGP:
+    """The posterior of independent GPs (one per output) given inputs ``X [n, D]`` and targets
+    ``Y [n, E]``: ``beta_a = (K_a + n_a^2 I)^-1 y_a`` and the inverse kept for variances. A
+    Cholesky that fails is retried with growing jitter (and the jitter reported)."""
+
+    def __init__(self, inputs: Tensor, targets: Tensor, params: GPParameters, max_tries: int = 6):
+        self.inputs, self.targets = inputs.double(), targets.double()
+        self.params = GPParameters(*(p.double() for p in params))
+        n = len(self.inputs)
+        noise = torch.exp(2 * self.params.log_noise_std)[:, None, None] * torch.eye(n, dtype=torch.float64)
+        gram = se_kernel(self.inputs, self.inputs, self.params) + noise
+        self.jitter = 0.0
+        for attempt in range(max_tries):
+            cholesky, info = torch.linalg.cholesky_ex(gram + self.jitter * torch.eye(n, dtype=torch.float64))
+            if not info.any():
+                break
+            self.jitter = 1e-8 * gram.diagonal(dim1=-2, dim2=-1).mean().item() * 10**attempt
+        else:
+            raise torch.linalg.LinAlgError(f"the GP's kernel matrix is not positive definite even with jitter "
+                                           f"{self.jitter:.2e}")
+        self.cholesky = cholesky  # [E, n, n]
+        self.inverse = torch.cholesky_inverse(cholesky)  # (K + n^2 I)^-1, [E, n, n]
+        self.beta = torch.cholesky_solve(self.targets.T[..., None], cholesky)[..., 0]  # [E, n]
+
+    def predict(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """At points ``x [M, D]``: posterior mean ``[M, E]`` and variance of f (noise excluded) ``[M, E]``."""
+        cross = se_kernel(x.double(), self.inputs, self.params)  # [E, M, n]
+        mean = torch.einsum("emn,en->me", cross, self.beta)
+        reduction = torch.einsum("emn,enk,emk->me", cross, self.inverse, cross)
+        return mean, torch.exp(2 * self.params.log_signal_std)[None] - reduction
+
+    def moment_match(self, mean: Tensor, covariance: Tensor, noise: bool = True) -> Moments:
+        """Exact moments of ``f(x)`` for ``x ~ N(mean [D], covariance [D, D])`` (with the
+        observation noise added to the covariance where ``noise``)."""
+        mean, covariance = mean.double(), covariance.double()
+        params, beta = self.params, self.beta
+        D = len(mean)
+        eye = torch.eye(D, dtype=torch.float64)
+        lengths_sq = torch.exp(2 * params.log_lengthscales)  # [E, D], diagonal of L_a
+        signal_var = torch.exp(2 * params.log_signal_std)  # [E]
+        nu = self.inputs - mean  # [n, D]
+
+        # Mean: q_ai = s_a^2 |S L_a^-1 + I|^-1/2 exp(-nu_i^T (S + L_a)^-1 nu_i / 2).
+        s_plus_l = covariance[None] + torch.diag_embed(lengths_sq)  # [E, D, D]
+        solved = torch.linalg.solve(s_plus_l, nu.T[None].expand(len(beta), -1, -1))  # [E, D, n]
+        determinant = torch.linalg.det(covariance[None] / lengths_sq[:, None, :] + eye)  # [E]
+        q = signal_var[:, None] / determinant.sqrt()[:, None] * torch.exp(-0.5 * (nu.T[None] * solved).sum(1))
+        weighted = beta * q  # [E, n]
+        out_mean = weighted.sum(1)
+
+        # Input-output covariance: S (S + L_a)^-1 sum_i beta_ai q_ai nu_i.
+        input_output = covariance @ torch.einsum("edn,en->de", solved, weighted)
+
+        # Covariance: Q_ab,ij = k_a(x_i, mu) k_b(x_j, mu) |R|^-1/2 exp(z^T R^-1 S z / 2), with
+        # R = S (L_a^-1 + L_b^-1) + I and z = L_a^-1 nu_i + L_b^-1 nu_j.
+        inverse_lengths = 1.0 / lengths_sq  # [E, D]
+        scaled = nu[None] * inverse_lengths[:, None, :]  # [E, n, D]: L_a^-1 nu_i
+        log_k = torch.log(signal_var)[:, None] - 0.5 * (nu[None] * scaled).sum(-1)  # [E, n]: log k_a(x_i, mu)
+        R = covariance[None, None] * (inverse_lengths[:, None, None, :] + inverse_lengths[None, :, None, :]) + eye
+        M = torch.linalg.solve(R, covariance[None, None].expand_as(R))  # [E, E, D, D]: R^-1 S
+        # z^T M z = u^T M u + u^T M w + w^T M u + w^T M w, u = L_a^-1 nu_i, w = L_b^-1 nu_j.
+        uM = torch.einsum("aid,abdk->abik", scaled, M)  # [E, E, n, D]
+        wM = torch.einsum("bjd,abdk->abjk", scaled, M)  # [E, E, n, D]
+        uMu = (uM * scaled[:, None]).sum(-1)  # [E, E, n]
+        wMw = (wM * scaled[None]).sum(-1)  # [E, E, n]
+        uMw = torch.einsum("abik,bjk->abij", uM, scaled)
+        wMu = torch.einsum("abjk,aik->abij", wM, scaled)
+        exponent = 0.5 * (uMu[..., :, None] + wMw[..., None, :] + uMw + wMu)
+        log_Q = log_k[:, None, :, None] + log_k[None, :, None, :] + exponent
+        Q = torch.exp(log_Q) / torch.linalg.det(R).sqrt()[..., None, None]  # [E, E, n, n]
+        second = torch.einsum("ai,abij,bj->ab", beta, Q, beta)
+        out_cov = second - out_mean[:, None] * out_mean[None, :]
+        # The model's own uncertainty on the diagonal: s_a^2 - tr((K_a + n_a^2 I)^-1 Q_aa).
+        diagonal = torch.arange(len(beta))
+        trace = torch.einsum("aij,aji->a", self.inverse, Q[diagonal, diagonal])
+        out_cov = out_cov + torch.diag(signal_var - trace)
+        if noise:
+            out_cov = out_cov + torch.diag(torch.exp(2 * params.log_noise_std))
+        return Moments(out_mean, 0.5 * (out_cov + out_cov.T), input_output)

@@ -1,0 +1,67 @@
+"""Exact GP moment matching (pets/models/gp.py) against Monte Carlo over the Gaussian input."""
+
+import pytest
+import torch
+
+from pets.models.gp import ExactGP, GPParameters
+
+
+def random_gp(seed: int, n: int = 60, D: int = 3, E: int = 2) -> ExactGP:
+    g = torch.Generator().manual_seed(seed)
+    X = torch.randn(n, D, generator=g, dtype=torch.float64)
+    W = torch.randn(D, E, generator=g, dtype=torch.float64)
+    Y = torch.sin(X @ W) + 0.05 * torch.randn(n, E, generator=g, dtype=torch.float64)
+    params = GPParameters(log_lengthscales=torch.log(0.6 + torch.rand(E, D, generator=g, dtype=torch.float64)),
+                          log_signal_std=torch.log(0.7 + 0.5 * torch.rand(E, generator=g, dtype=torch.float64)),
+                          log_noise_std=torch.log(torch.full((E,), 0.05, dtype=torch.float64)))
+    return ExactGP(X, Y, params)
+
+
+def monte_carlo(gp: ExactGP, mean: torch.Tensor, covariance: torch.Tensor, samples: int, seed: int):
+    """Moments of f(x) with x ~ N(mean, covariance): mean and variance of the posterior mean
+    over the samples, plus the posterior variance (law of total covariance) and the noise."""
+    g = torch.Generator().manual_seed(seed)
+    x = mean + torch.randn(samples, len(mean), generator=g, dtype=torch.float64) @ torch.linalg.cholesky(covariance).T
+    f_mean, f_var = gp.predict(x)
+    mc_mean = f_mean.mean(0)
+    centred = f_mean - mc_mean
+    mc_cov = centred.T @ centred / samples + torch.diag(f_var.mean(0) + torch.exp(2 * gp.params.log_noise_std))
+    mc_io = (x - x.mean(0)).T @ centred / samples
+    return mc_mean, mc_cov, mc_io
+
+
+@pytest.mark.parametrize("seed, shift", [(0, 0.0), (1, 0.0), (2, 0.0), (0, 2.5), (1, 2.5)])
+def test_moment_matching_agrees_with_monte_carlo(seed, shift):
+    """Inside the data, and away from it (shift 2.5), where the model's own variance dominates."""
+    gp = random_gp(seed)
+    g = torch.Generator().manual_seed(100 + seed)
+    mean = 0.5 * torch.randn(3, generator=g, dtype=torch.float64) + shift
+    A = torch.randn(3, 3, generator=g, dtype=torch.float64)
+    covariance = 0.2 * A @ A.T + 0.05 * torch.eye(3, dtype=torch.float64)
+    moments = gp.moment_match(mean, covariance)
+    mc_mean, mc_cov, mc_io = monte_carlo(gp, mean, covariance, 100_000, seed)
+    scale = mc_cov.diagonal().sqrt()
+    # Means within 2% of the output's std; covariances within 3% of the variances' scale.
+    assert ((moments.mean - mc_mean).abs() / scale).max() < 0.02
+    assert ((moments.covariance - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.03
+    io_scale = covariance.diagonal().sqrt()[:, None] * scale[None]
+    assert ((moments.input_output - mc_io).abs() / io_scale).max() < 0.03
+
+
+def test_a_point_input_gives_the_gp_posterior():
+    """With (almost) no input uncertainty the moments are the GP's prediction at the mean."""
+    gp = random_gp(3)
+    mean = torch.tensor([0.3, -0.2, 0.1], dtype=torch.float64)
+    moments = gp.moment_match(mean, 1e-10 * torch.eye(3, dtype=torch.float64), noise=False)
+    f_mean, f_var = gp.predict(mean[None])
+    torch.testing.assert_close(moments.mean, f_mean[0], atol=1e-6, rtol=0)
+    torch.testing.assert_close(moments.covariance.diagonal(), f_var[0], atol=1e-6, rtol=0)
+    assert moments.covariance[0, 1].abs() < 1e-6  # independent outputs at a point
+
+
+def test_a_degenerate_kernel_matrix_is_jittered_not_fatal():
+    X = torch.zeros(5, 2, dtype=torch.float64)  # five copies of one input: rank one without noise
+    params = GPParameters(torch.zeros(1, 2, dtype=torch.float64), torch.zeros(1, dtype=torch.float64),
+                          torch.full((1,), -30.0, dtype=torch.float64))
+    gp = ExactGP(X, torch.ones(5, 1, dtype=torch.float64), params)
+    assert gp.jitter > 0 and torch.isfinite(gp.beta).all()
