@@ -1,0 +1,72 @@
+"""Exact Gaussian moments of sin/cos, the sine squash and the saturating cost (pets/models/moments.py)
+against 1e5-sample Monte Carlo, and their gradients against finite differences."""
+
+import torch
+
+from pets.models.moments import expected_saturating_cost, sin_squash, trig_augment
+
+N = 100_000
+
+
+def gaussian(seed: int, dim: int, spread: float = 0.6):
+    g = torch.Generator().manual_seed(seed)
+    mean = torch.randn(dim, generator=g, dtype=torch.float64)
+    A = torch.randn(dim, dim, generator=g, dtype=torch.float64)
+    cov = spread * A @ A.T / dim + 0.05 * torch.eye(dim, dtype=torch.float64)
+    samples = mean + torch.randn(N, dim, generator=g, dtype=torch.float64) @ torch.linalg.cholesky(cov).T
+    return mean, cov, samples
+
+
+def sample_moments(values: torch.Tensor):
+    mean = values.mean(0)
+    centred = values - mean
+    return mean, centred.T @ centred / len(values)
+
+
+def test_trig_augmentation_matches_monte_carlo():
+    mean, cov, x = gaussian(0, 4)
+    angles = [1, 3]
+    exact = trig_augment(mean, cov, angles)
+    mc_mean, mc_cov = sample_moments(torch.cat([x, torch.sin(x[:, angles]), torch.cos(x[:, angles])], 1))
+    scale = mc_cov.diagonal().sqrt()
+    assert ((exact.mean - mc_mean).abs() / scale).max() < 0.02
+    assert ((exact.cov - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.02
+
+
+def test_sine_squash_matches_monte_carlo():
+    mean, cov, u = gaussian(1, 2, spread=1.5)
+    u_max = torch.tensor([10.0, 2.0], dtype=torch.float64)
+    exact, cross = sin_squash(mean, cov, u_max)
+    squashed = u_max * torch.sin(u)
+    mc_mean, mc_cov = sample_moments(squashed)
+    mc_cross = (u - u.mean(0)).T @ (squashed - mc_mean) / N
+    scale = mc_cov.diagonal().sqrt()
+    assert ((exact.mean - mc_mean).abs() / scale).max() < 0.02
+    assert ((exact.cov - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.02
+    assert ((cross - mc_cross).abs() / (cov.diagonal().sqrt()[:, None] * scale[None])).max() < 0.02
+    assert (squashed.abs() <= u_max).all()
+
+
+def test_expected_saturating_cost_matches_monte_carlo():
+    mean, cov, x = gaussian(2, 3)
+    target = torch.tensor([0.5, -0.2, 0.0], dtype=torch.float64)
+    C = torch.tensor([[1.0, 0.0, -0.6], [0.0, 1.0, 0.3]], dtype=torch.float64)  # a point from the state
+    weight = C.T @ C / 0.25**2
+    exact = expected_saturating_cost(mean, cov, target, weight)
+    d = x - target
+    mc = (1 - torch.exp(-0.5 * ((d @ weight) * d).sum(1))).mean()
+    assert abs(exact - mc) < 0.005
+
+
+def test_gradients_match_finite_differences():
+    mean, cov, _ = gaussian(3, 3)
+    mean.requires_grad_(True)
+    target, weight = torch.zeros(3, dtype=torch.float64), torch.eye(3, dtype=torch.float64) / 0.5
+    u_max = torch.ones(3, dtype=torch.float64)
+
+    def chained(m):
+        augmented = trig_augment(m, cov, [0])
+        squashed, _ = sin_squash(augmented.mean[:3], augmented.cov[:3, :3], u_max)
+        return expected_saturating_cost(squashed.mean, squashed.cov, target, weight)
+
+    assert torch.autograd.gradcheck(chained, (mean,), eps=1e-6, atol=1e-6)
