@@ -65,3 +65,24 @@ def test_a_degenerate_kernel_matrix_is_jittered_not_fatal():
                           torch.full((1,), -30.0, dtype=torch.float64))
     gp = ExactGP(X, torch.ones(5, 1, dtype=torch.float64), params)
     assert gp.jitter > 0 and torch.isfinite(gp.beta).all()
+
+
+def test_deterministic_rbf_network_moments_match_monte_carlo():
+    """Without the GP's inverse the same moments are those of an RBF network (PILCO's policy)."""
+    from pets.models.gp import se_kernel, se_moments
+
+    g = torch.Generator().manual_seed(5)
+    centres = torch.randn(20, 3, generator=g, dtype=torch.float64)
+    weights = torch.randn(2, 20, generator=g, dtype=torch.float64)
+    params = GPParameters(torch.zeros(2, 3, dtype=torch.float64), torch.zeros(2, dtype=torch.float64),
+                          torch.full((2,), -5.0, dtype=torch.float64))
+    mean = torch.tensor([0.2, -0.1, 0.4], dtype=torch.float64)
+    covariance = 0.3 * torch.eye(3, dtype=torch.float64) + 0.1
+    moments = se_moments(centres, weights, params, mean, covariance)
+    x = mean + torch.randn(100_000, 3, generator=g, dtype=torch.float64) @ torch.linalg.cholesky(covariance).T
+    values = torch.einsum("emn,en->me", se_kernel(x, centres, params), weights)
+    mc_mean, centred = values.mean(0), values - values.mean(0)
+    mc_cov = centred.T @ centred / len(x)
+    scale = mc_cov.diagonal().sqrt()
+    assert ((moments.mean - mc_mean).abs() / scale).max() < 0.02
+    assert ((moments.covariance - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.03

@@ -79,48 +79,56 @@ class ExactGP:
     def moment_match(self, mean: Tensor, covariance: Tensor, noise: bool = True) -> Moments:
         """Exact moments of ``f(x)`` for ``x ~ N(mean [D], covariance [D, D])`` (with the
         observation noise added to the covariance where ``noise``)."""
-        mean, covariance = mean.double(), covariance.double()
-        params, beta = self.params, self.beta
-        D = len(mean)
-        eye = torch.eye(D, dtype=torch.float64)
-        lengths_sq = torch.exp(2 * params.log_lengthscales)  # [E, D], diagonal of L_a
-        signal_var = torch.exp(2 * params.log_signal_std)  # [E]
-        nu = self.inputs - mean  # [n, D]
+        return se_moments(self.inputs, self.beta, self.params, mean, covariance, self.inverse, noise)
 
-        # Mean: q_ai = s_a^2 |S L_a^-1 + I|^-1/2 exp(-nu_i^T (S + L_a)^-1 nu_i / 2).
-        s_plus_l = covariance[None] + torch.diag_embed(lengths_sq)  # [E, D, D]
-        solved = torch.linalg.solve(s_plus_l, nu.T[None].expand(len(beta), -1, -1))  # [E, D, n]
-        determinant = torch.linalg.det(covariance[None] / lengths_sq[:, None, :] + eye)  # [E]
-        q = signal_var[:, None] / determinant.sqrt()[:, None] * torch.exp(-0.5 * (nu.T[None] * solved).sum(1))
-        weighted = beta * q  # [E, n]
-        out_mean = weighted.sum(1)
 
-        # Input-output covariance: S (S + L_a)^-1 sum_i beta_ai q_ai nu_i.
-        input_output = covariance @ torch.einsum("edn,en->de", solved, weighted)
+def se_moments(inputs: Tensor, beta: Tensor, params: GPParameters, mean: Tensor, covariance: Tensor,
+               inverse: Tensor | None = None, noise: bool = False) -> Moments:
+    """Moments of ``f(x) = sum_i beta_ai k_a(x, inputs_i)`` per output ``a`` for ``x ~ N(mean,
+    covariance)``: a GP's posterior mean, plus its own variance where ``inverse``
+    (``(K + n^2 I)^-1 [E, n, n]``) is given; without it the map is deterministic (an RBF network,
+    as PILCO's RBF policy). inputs ``[n, D]``, beta ``[E, n]``."""
+    mean, covariance = mean.to(inputs.dtype), covariance.to(inputs.dtype)
+    D = len(mean)
+    eye = torch.eye(D, dtype=torch.float64)
+    lengths_sq = torch.exp(2 * params.log_lengthscales)  # [E, D], diagonal of L_a
+    signal_var = torch.exp(2 * params.log_signal_std)  # [E]
+    nu = inputs - mean  # [n, D]
 
-        # Covariance: Q_ab,ij = k_a(x_i, mu) k_b(x_j, mu) |R|^-1/2 exp(z^T R^-1 S z / 2), with
-        # R = S (L_a^-1 + L_b^-1) + I and z = L_a^-1 nu_i + L_b^-1 nu_j.
-        inverse_lengths = 1.0 / lengths_sq  # [E, D]
-        scaled = nu[None] * inverse_lengths[:, None, :]  # [E, n, D]: L_a^-1 nu_i
-        log_k = torch.log(signal_var)[:, None] - 0.5 * (nu[None] * scaled).sum(-1)  # [E, n]: log k_a(x_i, mu)
-        R = covariance[None, None] * (inverse_lengths[:, None, None, :] + inverse_lengths[None, :, None, :]) + eye
-        M = torch.linalg.solve(R, covariance[None, None].expand_as(R))  # [E, E, D, D]: R^-1 S
-        # z^T M z = u^T M u + u^T M w + w^T M u + w^T M w, u = L_a^-1 nu_i, w = L_b^-1 nu_j.
-        uM = torch.einsum("aid,abdk->abik", scaled, M)  # [E, E, n, D]
-        wM = torch.einsum("bjd,abdk->abjk", scaled, M)  # [E, E, n, D]
-        uMu = (uM * scaled[:, None]).sum(-1)  # [E, E, n]
-        wMw = (wM * scaled[None]).sum(-1)  # [E, E, n]
-        uMw = torch.einsum("abik,bjk->abij", uM, scaled)
-        wMu = torch.einsum("abjk,aik->abij", wM, scaled)
-        exponent = 0.5 * (uMu[..., :, None] + wMw[..., None, :] + uMw + wMu)
-        log_Q = log_k[:, None, :, None] + log_k[None, :, None, :] + exponent
-        Q = torch.exp(log_Q) / torch.linalg.det(R).sqrt()[..., None, None]  # [E, E, n, n]
-        second = torch.einsum("ai,abij,bj->ab", beta, Q, beta)
-        out_cov = second - out_mean[:, None] * out_mean[None, :]
-        # The model's own uncertainty on the diagonal: s_a^2 - tr((K_a + n_a^2 I)^-1 Q_aa).
+    # Mean: q_ai = s_a^2 |S L_a^-1 + I|^-1/2 exp(-nu_i^T (S + L_a)^-1 nu_i / 2).
+    s_plus_l = covariance[None] + torch.diag_embed(lengths_sq)  # [E, D, D]
+    solved = torch.linalg.solve(s_plus_l, nu.T[None].expand(len(beta), -1, -1))  # [E, D, n]
+    determinant = torch.linalg.det(covariance[None] / lengths_sq[:, None, :] + eye)  # [E]
+    q = signal_var[:, None] / determinant.sqrt()[:, None] * torch.exp(-0.5 * (nu.T[None] * solved).sum(1))
+    weighted = beta * q  # [E, n]
+    out_mean = weighted.sum(1)
+
+    # Input-output covariance: S (S + L_a)^-1 sum_i beta_ai q_ai nu_i.
+    input_output = covariance @ torch.einsum("edn,en->de", solved, weighted)
+
+    # Covariance: Q_ab,ij = k_a(x_i, mu) k_b(x_j, mu) |R|^-1/2 exp(z^T R^-1 S z / 2), with
+    # R = S (L_a^-1 + L_b^-1) + I and z = L_a^-1 nu_i + L_b^-1 nu_j.
+    inverse_lengths = 1.0 / lengths_sq  # [E, D]
+    scaled = nu[None] * inverse_lengths[:, None, :]  # [E, n, D]: L_a^-1 nu_i
+    log_k = torch.log(signal_var)[:, None] - 0.5 * (nu[None] * scaled).sum(-1)  # [E, n]: log k_a(x_i, mu)
+    R = covariance[None, None] * (inverse_lengths[:, None, None, :] + inverse_lengths[None, :, None, :]) + eye
+    M = torch.linalg.solve(R, covariance[None, None].expand_as(R))  # [E, E, D, D]: R^-1 S
+    # z^T M z = u^T M u + u^T M w + w^T M u + w^T M w, u = L_a^-1 nu_i, w = L_b^-1 nu_j.
+    uM = torch.einsum("aid,abdk->abik", scaled, M)  # [E, E, n, D]
+    wM = torch.einsum("bjd,abdk->abjk", scaled, M)  # [E, E, n, D]
+    uMu = (uM * scaled[:, None]).sum(-1)  # [E, E, n]
+    wMw = (wM * scaled[None]).sum(-1)  # [E, E, n]
+    uMw = torch.einsum("abik,bjk->abij", uM, scaled)
+    wMu = torch.einsum("abjk,aik->abij", wM, scaled)
+    exponent = 0.5 * (uMu[..., :, None] + wMw[..., None, :] + uMw + wMu)
+    log_Q = log_k[:, None, :, None] + log_k[None, :, None, :] + exponent
+    Q = torch.exp(log_Q) / torch.linalg.det(R).sqrt()[..., None, None]  # [E, E, n, n]
+    second = torch.einsum("ai,abij,bj->ab", beta, Q, beta)
+    out_cov = second - out_mean[:, None] * out_mean[None, :]
+    if inverse is not None:  # the model's own uncertainty: s_a^2 - tr((K_a + n_a^2 I)^-1 Q_aa)
         diagonal = torch.arange(len(beta))
-        trace = torch.einsum("aij,aji->a", self.inverse, Q[diagonal, diagonal])
+        trace = torch.einsum("aij,aji->a", inverse, Q[diagonal, diagonal])
         out_cov = out_cov + torch.diag(signal_var - trace)
-        if noise:
-            out_cov = out_cov + torch.diag(torch.exp(2 * params.log_noise_std))
-        return Moments(out_mean, 0.5 * (out_cov + out_cov.T), input_output)
+    if noise:
+        out_cov = out_cov + torch.diag(torch.exp(2 * params.log_noise_std))
+    return Moments(out_mean, 0.5 * (out_cov + out_cov.T), input_output)
