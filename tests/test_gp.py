@@ -86,3 +86,29 @@ def test_deterministic_rbf_network_moments_match_monte_carlo():
     scale = mc_cov.diagonal().sqrt()
     assert ((moments.mean - mc_mean).abs() / scale).max() < 0.02
     assert ((moments.covariance - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.03
+
+
+def test_hyperparameters_recover_the_noise_and_ignore_an_irrelevant_input():
+    from pets.models.gp import fit_hyperparameters
+
+    g = torch.Generator().manual_seed(7)
+    X = 2 * torch.rand(200, 2, generator=g, dtype=torch.float64) - 1
+    Y = torch.sin(3 * X[:, :1]) + 0.1 * torch.randn(200, 1, generator=g, dtype=torch.float64)  # x_1 irrelevant
+    params, nlml = fit_hyperparameters(X, Y)
+    noise = torch.exp(params.log_noise_std).item()
+    lengths = torch.exp(params.log_lengthscales[0])
+    assert 0.08 < noise < 0.125, noise
+    assert lengths[1] > 5 * lengths[0], lengths
+    assert torch.isfinite(nlml).all()
+
+
+def test_the_curb_keeps_a_noiseless_fit_from_degenerating():
+    """Noise-free targets push the noise to zero; the curb holds the signal-to-noise ratio near 500."""
+    from pets.models.gp import fit_hyperparameters
+
+    X = torch.linspace(-1, 1, 30, dtype=torch.float64)[:, None]
+    params, _ = fit_hyperparameters(X, torch.sin(2 * X))
+    snr = torch.exp(params.log_signal_std - params.log_noise_std).item()
+    assert snr < 1000, snr
+    gp = ExactGP(X, torch.sin(2 * X), params)
+    assert torch.isfinite(gp.beta).all()

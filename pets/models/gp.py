@@ -9,11 +9,12 @@ prediction ``f(x)`` is not Gaussian; ``moment_match`` gives its exact mean, cova
 input-output covariance ``cov[x, f(x)]``, which is what PILCO chains through the horizon.
 
 All math is float64 and batched over outputs (``[E, ...]``); nothing loops over data points.
-Hyperparameter fitting lives elsewhere; this module takes them as given.
+``fit_hyperparameters`` maximises the marginal likelihood under a guard against degenerate fits.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import torch
@@ -132,3 +133,51 @@ def se_moments(inputs: Tensor, beta: Tensor, params: GPParameters, mean: Tensor,
     if noise:
         out_cov = out_cov + torch.diag(torch.exp(2 * params.log_noise_std))
     return Moments(out_mean, 0.5 * (out_cov + out_cov.T), input_output)
+
+
+# --- hyperparameters by the marginal likelihood --------------------------------------------
+def negative_log_marginal_likelihood(params: GPParameters, inputs: Tensor, targets: Tensor) -> Tensor:
+    """``[E]``: -log p(y_a | X, theta_a) per output, for inputs ``[n, D]``, targets ``[n, E]``."""
+    n = len(inputs)
+    noise = torch.exp(2 * params.log_noise_std)[:, None, None] * torch.eye(n, dtype=inputs.dtype)
+    cholesky = torch.linalg.cholesky(se_kernel(inputs, inputs, params) + noise)
+    alpha = torch.cholesky_solve(targets.T[..., None], cholesky)[..., 0]
+    log_det = torch.log(cholesky.diagonal(dim1=-2, dim2=-1)).sum(-1)
+    return 0.5 * (targets.T * alpha).sum(-1) + log_det + 0.5 * n * math.log(2 * math.pi)
+
+
+def curb_penalty(params: GPParameters, input_std: Tensor, max_snr: float = 500.0, max_ls: float = 100.0,
+                 power: int = 30) -> Tensor:
+    """The guard against degenerate fits, after the MATLAB PILCO reference's idea: a penalty
+    that is ~0 inside the plausible range and a steep wall past a signal-to-noise ratio of
+    ``max_snr`` or a lengthscale of ``max_ls`` input standard deviations. ``[E]``."""
+    lengths = (params.log_lengthscales - torch.log(input_std)) / math.log(max_ls)
+    snr = (params.log_signal_std - params.log_noise_std) / math.log(max_snr)
+    return (lengths**power).sum(-1) + snr**power
+
+
+def fit_hyperparameters(inputs: Tensor, targets: Tensor, steps: int = 100,
+                        init: GPParameters | None = None) -> tuple[GPParameters, Tensor]:
+    """Maximise the marginal likelihood (minus the curb penalty) of every output's GP with
+    L-BFGS, float64; starts from ``init`` (the last trial's fit) or from the data's scales.
+    Returns the parameters and the final -log marginal likelihood per output ``[E]``."""
+    inputs, targets = inputs.double(), targets.double()
+    input_std = inputs.std(0).clamp_min(1e-6)
+    if init is None:
+        target_std = targets.std(0).clamp_min(1e-6)
+        init = GPParameters(torch.log(input_std).expand(targets.shape[1], -1).clone(), torch.log(target_std),
+                            torch.log(target_std / 10))
+    leaves = [p.detach().double().clone().requires_grad_(True) for p in init]
+    optimizer = torch.optim.LBFGS(leaves, max_iter=steps, line_search_fn="strong_wolfe")
+
+    def closure() -> Tensor:
+        optimizer.zero_grad()
+        params = GPParameters(*leaves)
+        loss = (negative_log_marginal_likelihood(params, inputs, targets) + curb_penalty(params, input_std)).sum()
+        loss.backward()
+        return loss
+
+    optimizer.step(closure)
+    fitted = GPParameters(*(leaf.detach() for leaf in leaves))
+    with torch.no_grad():
+        return fitted, negative_log_marginal_likelihood(fitted, inputs, targets)
