@@ -1,0 +1,97 @@
+"""PILCO's analytic propagation and policy search (Deisenroth & Rasmussen, ICML 2011;
+Deisenroth, Fox & Rasmussen, TPAMI 2015), over the exact GP of ``pets.models.gp``.
+
+One step maps the state distribution ``N(m, S)`` to the next one: augment the state with
+sin/cos of its angles (exact), run the policy on the augmented state (exact moments of its
+squashed action), form the GP's input ``[non-angle state, sin, cos, action]`` and its Gaussian
+from the joint, moment-match the GP's state difference, and add it to the state with the
+cross-covariance ``cov[x, delta] = cov[x, input] cov[input]^-1 cov[input, delta]`` (the
+linear-Gaussian link PILCO uses). The long-term cost is the sum over the horizon of the
+expected saturating cost; its gradient comes from autograd through every step.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import torch
+from torch import Tensor
+
+from pets.models.gp import ExactGP
+from pets.models.moments import Gaussian, expected_saturating_cost, trig_augment
+
+
+class GaussianPolicy(Protocol):
+    def moments(self, mean: Tensor, cov: Tensor) -> tuple[Gaussian, Tensor]: ...
+    def parameters(self): ...
+
+
+def gp_input_index(state_dim: int, angles: tuple[int, ...], action_dim: int) -> list[int]:
+    """Where the GP's input ``[non-angle state, sin, cos, action]`` sits in the joint vector
+    ``[state, sin, cos, action]``."""
+    k = len(angles)
+    plain = [i for i in range(state_dim) if i not in angles]
+    return plain + list(range(state_dim, state_dim + 2 * k)) + list(range(state_dim + 2 * k,
+                                                                        state_dim + 2 * k + action_dim))
+
+
+def propagate(state: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...]) -> Gaussian:
+    """``N(m [D], S [D, D])`` -> the moment-matched distribution of the next state ``[D]``."""
+    D = len(state.mean)
+    z = trig_augment(state.mean, state.cov, list(angles))
+    action, cross_zu = policy.moments(z.mean, z.cov)
+    joint_mean = torch.cat([z.mean, action.mean])
+    joint_cov = torch.cat([torch.cat([z.cov, cross_zu], 1), torch.cat([cross_zu.T, action.cov], 1)], 0)
+    index = torch.tensor(gp_input_index(D, angles, len(action.mean)))
+    input_mean, input_cov = joint_mean[index], joint_cov[index][:, index]
+    delta = gp.moment_match(input_mean, input_cov)
+    jitter = 1e-10 * torch.eye(len(index), dtype=input_cov.dtype)
+    cross = joint_cov[:D][:, index] @ torch.linalg.solve(input_cov + jitter, delta.input_output)  # cov[x, delta]
+    next_cov = state.cov + delta.covariance + cross + cross.T
+    return Gaussian(state.mean + delta.mean, 0.5 * (next_cov + next_cov.T))
+
+
+def saturating_cost(angles: tuple[int, ...], target: Tensor, weight: Tensor) -> Callable[[Gaussian], Tensor]:
+    """The expected cost ``E[1 - exp(-(z - t)^T W (z - t) / 2)]`` of a state distribution, with ``z``
+    the state augmented by sin/cos of its angles (``W`` and ``t`` over that augmented vector)."""
+
+    def cost(state: Gaussian) -> Tensor:
+        z = trig_augment(state.mean, state.cov, list(angles))
+        return expected_saturating_cost(z.mean, z.cov, target, weight)
+
+    return cost
+
+
+def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...],
+                   cost: Callable[[Gaussian], Tensor], horizon: int) -> tuple[Tensor, list[Gaussian]]:
+    """``sum_{t=1..horizon} E[c(x_t)]`` and the predicted state distributions ``x_1 .. x_horizon``."""
+    total, states, state = torch.zeros((), dtype=torch.float64), [], start
+    for _ in range(horizon):
+        state = propagate(state, policy, gp, angles)
+        states.append(state)
+        total = total + cost(state)
+    return total, states
+
+
+def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], iterations: int = 50) -> float:
+    """L-BFGS on ``objective()`` (the long-term cost) over the policy's parameters; returns the
+    final value. A step whose cost is not finite is refused (the parameters go back)."""
+    optimizer = torch.optim.LBFGS(list(policy.parameters()), max_iter=iterations, line_search_fn="strong_wolfe")
+
+    def closure() -> Tensor:
+        optimizer.zero_grad()
+        value = objective()
+        if torch.isfinite(value):
+            value.backward()
+        return value
+
+    before = [p.detach().clone() for p in policy.parameters()]
+    optimizer.step(closure)
+    with torch.no_grad():
+        value = objective()
+        if not torch.isfinite(value):
+            for parameter, old in zip(policy.parameters(), before):
+                parameter.copy_(old)
+            value = objective()
+    return float(value)

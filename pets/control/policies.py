@@ -1,0 +1,71 @@
+"""PILCO's policies: a linear map and a radial-basis-function network, squashed into the action
+bounds by ``u_max * sin(.)`` (Deisenroth et al., TPAMI 2015), each with the exact moments of
+its action at a Gaussian input.
+
+``moments(mean [Dz], cov [Dz, Dz])`` -> (``Gaussian`` of the action ``[F]``, ``cov[z, u] [Dz, F]``);
+``forward(z [..., Dz])`` -> actions ``[..., F]`` for acting. Parameters are float64 ``nn``
+parameters, so that policy search can run L-BFGS over them with autograd through the whole
+propagation.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from pets.models.gp import GPParameters, se_kernel, se_moments
+from pets.models.moments import Gaussian, sin_squash
+
+
+class LinearPolicy(nn.Module):
+    """``u = u_max sin(A z + b)``."""
+
+    def __init__(self, in_dim: int, u_max: Tensor, generator: torch.Generator | None = None):
+        super().__init__()
+        u_max = torch.as_tensor(u_max, dtype=torch.float64)
+        self.register_buffer("u_max", u_max)
+        self.weight = nn.Parameter(0.1 * torch.randn(len(u_max), in_dim, generator=generator, dtype=torch.float64))
+        self.bias = nn.Parameter(torch.zeros(len(u_max), dtype=torch.float64))
+
+    def forward(self, z: Tensor) -> Tensor:
+        return self.u_max * torch.sin(z.double() @ self.weight.T + self.bias)
+
+    def moments(self, mean: Tensor, cov: Tensor) -> tuple[Gaussian, Tensor]:
+        pre_mean, pre_cov = self.weight @ mean + self.bias, self.weight @ cov @ self.weight.T
+        action, pre_cross = sin_squash(pre_mean, pre_cov, self.u_max)
+        # cov[z, u] = cov[z, pre] cov[pre]^-1 cov[pre, u], with cov[z, pre] = S A^T.
+        return action, cov @ self.weight.T @ torch.linalg.solve(pre_cov + 1e-12 * torch.eye(len(pre_cov),
+                                                                dtype=pre_cov.dtype), pre_cross)
+
+
+class RBFPolicy(nn.Module):
+    """``u = u_max sin(sum_i w_i exp(-(z - c_i)^T L^-1 (z - c_i) / 2))``: ``n`` centres, one
+    lengthscale per input dimension and output (PILCO's RBF controller, a deterministic GP)."""
+
+    def __init__(self, in_dim: int, u_max: Tensor, centres: int = 50, generator: torch.Generator | None = None,
+                 centre_mean: Tensor | None = None, centre_std: Tensor | None = None):
+        super().__init__()
+        u_max = torch.as_tensor(u_max, dtype=torch.float64)
+        self.register_buffer("u_max", u_max)
+        location = torch.zeros(in_dim, dtype=torch.float64) if centre_mean is None else centre_mean.double()
+        spread = torch.ones(in_dim, dtype=torch.float64) if centre_std is None else centre_std.double()
+        self.centres = nn.Parameter(location + spread * torch.randn(centres, in_dim, generator=generator,
+                                                                    dtype=torch.float64))
+        self.weights = nn.Parameter(0.1 * torch.randn(len(u_max), centres, generator=generator, dtype=torch.float64))
+        self.log_lengthscales = nn.Parameter(torch.log(spread).expand(len(u_max), -1).clone())
+
+    def _params(self) -> GPParameters:
+        zeros = torch.zeros(len(self.u_max), dtype=torch.float64)
+        return GPParameters(self.log_lengthscales, zeros, zeros - 20.0)  # signal 1; noise unused
+
+    def forward(self, z: Tensor) -> Tensor:
+        flat = z.double().reshape(-1, z.shape[-1])
+        pre = torch.einsum("emn,en->me", se_kernel(flat, self.centres, self._params()), self.weights)
+        return (self.u_max * torch.sin(pre)).reshape(*z.shape[:-1], len(self.u_max))
+
+    def moments(self, mean: Tensor, cov: Tensor) -> tuple[Gaussian, Tensor]:
+        pre = se_moments(self.centres, self.weights, self._params(), mean, cov)
+        action, pre_cross = sin_squash(pre.mean, pre.covariance, self.u_max)
+        inverse = torch.linalg.solve(pre.covariance + 1e-12 * torch.eye(len(pre.mean), dtype=pre.mean.dtype),
+                                     pre_cross)
+        return action, pre.input_output @ inverse

@@ -1,0 +1,114 @@
+"""PILCO's propagation and policy search (pets/control/pilco.py, policies.py): one step against
+Monte Carlo, policy moments against Monte Carlo, gradients against finite differences, and a
+policy search that lowers the predicted cost."""
+
+import torch
+
+from pets.control.pilco import gp_input_index, long_term_cost, optimize_policy, propagate, saturating_cost
+from pets.control.policies import LinearPolicy, RBFPolicy
+from pets.models.gp import ExactGP, GPParameters
+from pets.models.moments import Gaussian
+
+ANGLES = (1,)  # state [position, angle]
+
+
+def pendulum_like_gp(seed: int = 0) -> ExactGP:
+    """A GP fitted by hand to a smooth toy system: inputs [position, sin, cos, action] -> delta [2]."""
+    g = torch.Generator().manual_seed(seed)
+    n = 80
+    x = torch.randn(n, 2, generator=g, dtype=torch.float64)
+    u = torch.rand(n, 1, generator=g, dtype=torch.float64) * 4 - 2
+    inputs = torch.cat([x[:, :1], torch.sin(x[:, 1:]), torch.cos(x[:, 1:]), u], 1)
+    delta = torch.cat([0.1 * u + 0.05 * torch.sin(x[:, 1:]), 0.2 * u - 0.1 * x[:, :1]], 1)
+    params = GPParameters(torch.zeros(2, 4, dtype=torch.float64), torch.log(torch.full((2,), 0.3, dtype=torch.float64)),
+                          torch.log(torch.full((2,), 0.01, dtype=torch.float64)))
+    return ExactGP(inputs, delta, params)
+
+
+def start() -> Gaussian:
+    return Gaussian(torch.tensor([0.1, 0.4], dtype=torch.float64),
+                    torch.tensor([[0.05, 0.01], [0.01, 0.08]], dtype=torch.float64))
+
+
+def sample_next_states(gp, policy, state, samples=100_000, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = state.mean + torch.randn(samples, 2, generator=g, dtype=torch.float64) @ torch.linalg.cholesky(state.cov).T
+    z = torch.cat([x, torch.sin(x[:, 1:]), torch.cos(x[:, 1:])], 1)
+    with torch.no_grad():
+        u = policy(z)
+    joint = torch.cat([z, u], 1)
+    gp_in = joint[:, gp_input_index(2, ANGLES, 1)]
+    mean, var = gp.predict(gp_in)
+    noise = torch.exp(2 * gp.params.log_noise_std)
+    f = mean + torch.sqrt(var + noise) * torch.randn(mean.shape, generator=g, dtype=torch.float64)
+    return x + f
+
+
+def check_one_step(policy):
+    gp, state = pendulum_like_gp(), start()
+    predicted = propagate(state, policy, gp, ANGLES)
+    nxt = sample_next_states(gp, policy, state)
+    mc_mean, centred = nxt.mean(0), nxt - nxt.mean(0)
+    mc_cov = centred.T @ centred / len(nxt)
+    scale = mc_cov.diagonal().sqrt()
+    assert ((predicted.mean - mc_mean).abs() / scale).max() < 0.03
+    assert ((predicted.cov - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.05
+
+
+def test_one_step_with_a_linear_policy_agrees_with_monte_carlo():
+    check_one_step(LinearPolicy(4, torch.tensor([2.0]), generator=torch.Generator().manual_seed(1)))
+
+
+def test_one_step_with_an_rbf_policy_agrees_with_monte_carlo():
+    policy = RBFPolicy(4, torch.tensor([2.0]), centres=10, generator=torch.Generator().manual_seed(2))
+    with torch.no_grad():
+        policy.weights.mul_(10)  # a policy that does something
+    check_one_step(policy)
+
+
+class _MomentsOf(torch.nn.Module):
+    """The policy's ``moments`` as a module's forward, so that ``functional_call`` can swap its
+    parameters for the tensors gradcheck perturbs."""
+
+    def __init__(self, policy):
+        super().__init__()
+        self.policy = policy
+
+    def forward(self, mean, cov):
+        return self.policy.moments(mean, cov)
+
+
+def test_policy_gradient_matches_finite_differences():
+    gp, state = pendulum_like_gp(), start()
+    policy = RBFPolicy(4, torch.tensor([2.0]), centres=5, generator=torch.Generator().manual_seed(3))
+    cost = saturating_cost(ANGLES, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64),
+                           torch.eye(4, dtype=torch.float64) / 0.5**2)
+    wrapper = _MomentsOf(policy)
+    names = [f"policy.{name}" for name, _ in policy.named_parameters()]
+
+    def total(*values):
+        params = dict(zip(names, values))
+
+        class Swapped:
+            def moments(self, mean, cov):
+                return torch.func.functional_call(wrapper, params, (mean, cov))
+
+        return long_term_cost(state, Swapped(), gp, ANGLES, cost, horizon=3)[0]
+
+    values = tuple(p.detach().clone().requires_grad_(True) for p in policy.parameters())
+    assert torch.autograd.gradcheck(total, values, eps=1e-6, atol=1e-5)
+
+
+def test_policy_search_lowers_the_predicted_cost():
+    gp, state = pendulum_like_gp(), start()
+    policy = LinearPolicy(4, torch.tensor([2.0]), generator=torch.Generator().manual_seed(4))
+    cost = saturating_cost(ANGLES, torch.tensor([1.0, 0.0, 0.0, 1.0], dtype=torch.float64),
+                           torch.eye(4, dtype=torch.float64) / 0.5**2)
+
+    def objective():
+        return long_term_cost(state, policy, gp, ANGLES, cost, horizon=10)[0]
+
+    with torch.no_grad():
+        before = float(objective())
+    after = optimize_policy(policy, objective, iterations=30)
+    assert after < before - 0.5, (before, after)
