@@ -19,6 +19,7 @@ from pets.build import build
 from pets.checkpoint import CheckpointError, load_latest_checkpoint
 from pets.config import ConfigError, load_config
 from pets.rollout import FrameRecorder, run_episode, scratch_buffer
+from pets.video import close_env
 from pets.tasks import UnsupportedTaskError, get_task
 
 
@@ -40,7 +41,7 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
                                        parts.max_steps, seed=seed + episode, callbacks=callbacks))
         fps = parts.env.metadata.get("render_fps") or 30
     finally:
-        parts.env.close()
+        close_env(parts.env)
         parts.threads.close()
     written = None
     if video:

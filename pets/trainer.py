@@ -26,6 +26,7 @@ from pets.checkpoint import CheckpointError, save_checkpoint
 from pets.config import Config, to_yaml
 from pets.logger import Logger
 from pets.rollout import FrameRecorder, StepCallback, run_episode, scratch_buffer
+from pets.video import close_env
 
 
 class Trainer:
@@ -91,7 +92,7 @@ class Trainer:
     def close(self) -> None:
         """Free the env (and its renderer, while the GL libraries are still loaded); leave the
         machine's register of runs sharing the cores."""
-        self.parts.env.close()
+        close_env(self.parts.env)
         self.parts.threads.close()
 
     def _video_trial(self, trial: int) -> bool:

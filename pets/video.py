@@ -8,6 +8,7 @@ without videos and say so in one line.
 
 from __future__ import annotations
 
+import gc
 import importlib.util
 import io
 import os
@@ -130,6 +131,19 @@ def try_render(env: gym.Env) -> np.ndarray | None:
     if frame.shape[1::-1] != FRAME_SIZE:
         frame = np.asarray(Image.fromarray(frame[..., :3]).resize(FRAME_SIZE))
     return np.ascontiguousarray(frame[..., :3], dtype=np.uint8)
+
+
+def close_env(env: gym.Env) -> None:
+    """Close ``env`` and finalise its MuJoCo renderer now, while the GL library is loaded:
+    mujoco's OSMesa context frees itself again when garbage-collected, and at interpreter exit
+    that second free fails with a traceback (its module is already gone)."""
+    renderer = getattr(env.unwrapped, "mujoco_renderer", None)
+    env.close()
+    viewers = getattr(renderer, "_viewers", None)
+    if isinstance(viewers, dict):
+        viewers.clear()
+        renderer.viewer = None
+        gc.collect()
 
 
 def encode_gif(frames: list[np.ndarray], fps: float) -> bytes:
