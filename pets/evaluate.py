@@ -19,8 +19,8 @@ from pets.build import build
 from pets.checkpoint import CheckpointError, load_latest_checkpoint
 from pets.config import ConfigError, load_config
 from pets.rollout import FrameRecorder, run_episode, scratch_buffer
-from pets.video import close_env
 from pets.tasks import UnsupportedTaskError, get_task
+from pets.video import close_env
 
 
 def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | None = None) -> dict[str, float]:
