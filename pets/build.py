@@ -20,6 +20,7 @@ import torch
 from pets.buffer import ReplayBuffer
 from pets.config import Config, ConfigError
 from pets.control.mpc import MPCAgent
+from pets.control.pilco import PILCOAgent
 from pets.control.random import RandomAgent
 from pets.memory import check_memory
 from pets.models import MODELS
@@ -33,7 +34,7 @@ from pets.video import choose_offscreen_backend, make_render_env
 class Parts:
     env: gym.Env
     model: DynamicsModel
-    agent: MPCAgent
+    agent: MPCAgent | PILCOAgent
     random_agent: RandomAgent
     buffer: ReplayBuffer
     device: torch.device
@@ -119,6 +120,17 @@ def build(cfg: Config, task: Task, make: Callable[..., gym.Env] | None = None, *
     fit_rng = np.random.default_rng([cfg.seed, 1])
     random_agent = RandomAgent(space.low, space.high, np.random.default_rng([cfg.seed, 2]))
     planner_generator = torch.Generator(device).manual_seed(cfg.seed)
-    agent = MPCAgent(model, task, cfg.planner, space.low, space.high, planner_generator)
+    if cfg.controller == "pilco":
+        if task.saturating_cost is None or task.reward_fn is None:
+            env.close()
+            raise UnsupportedTaskError(f"task {task.name!r} has no analytic saturating cost: PILCO needs one "
+                                       "(pets.tasks.Task.saturating_cost)")
+        if not np.allclose(space.low, -space.high):
+            env.close()
+            raise UnsupportedTaskError(f"task {task.name!r}: PILCO's squashed policy needs symmetric action bounds")
+        agent = PILCOAgent(model, task, cfg.pilco, space.low, space.high, max_steps,
+                           torch.Generator().manual_seed(cfg.seed))
+    else:
+        agent = MPCAgent(model, task, cfg.planner, space.low, space.high, planner_generator)
     threads = ThreadBudget(cfg.threads)  # this run's share of the cores, kept up to date
     return Parts(env, model, agent, random_agent, buffer, device, max_steps, fit_rng, threads, record_video)

@@ -61,6 +61,10 @@ class ModelConfig:
     """For tasks without a termination function: learn one (a 0/1 output, done above 0.5)."""
     bootstrap: bool = True
     """Train each member on its own resample (with replacement) of the training split."""
+    gp_max_points: int = 300
+    """GP (model.type=GP): at most this many transitions, a random subset beyond it."""
+    gp_iterations: int = 100
+    """GP: L-BFGS iterations of the marginal-likelihood fit."""
     normalize_targets: bool = False
     """Standardise the regression targets (deltas, learned reward) per dimension, so that every
     output weighs alike in the loss and in elite selection; folded back out for planning."""
@@ -71,7 +75,7 @@ class ModelConfig:
 
     @property
     def probabilistic(self) -> bool:
-        return self.type in ("PE", "P")
+        return self.type in ("PE", "P", "GP")
 
     @property
     def elites(self) -> int:
@@ -130,6 +134,18 @@ class PlannerConfig:
 
 
 @dataclass(frozen=True)
+class PilcoConfig:
+    policy: str = "rbf"
+    """rbf (PILCO's radial-basis-function network) or linear; squashed into the action bounds."""
+    centres: int = 50
+    """RBF centres."""
+    iterations: int = 50
+    """L-BFGS iterations of policy search after every model fit."""
+    start_std: float = 0.1
+    """Std of the start-state distribution around the trials' mean first observation."""
+
+
+@dataclass(frozen=True)
 class Config:
     task: str = "cartpole_swingup"
     """A built-in task (pets.tasks.TASKS) or any gymnasium id with a continuous action space."""
@@ -158,8 +174,11 @@ class Config:
     """At most this many frames per video: long episodes are subsampled evenly."""
     progress: bool = True
     """A progress bar over trials and steps on the terminal (off when stderr is not a terminal)."""
+    controller: str = "mpc"
+    """mpc (planning on the model every step: PETS and its kin) or pilco (policy search on a GP)."""
     model: ModelConfig = field(default_factory=ModelConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
+    pilco: PilcoConfig = field(default_factory=PilcoConfig)
 
 
 def _check(condition: bool, key: str, message: str) -> None:
@@ -189,6 +208,13 @@ def validate(cfg: Config) -> Config:
     from pets.planning.propagation import PROPAGATIONS
 
     _check(m.type in MODELS, "model.type", f"must be one of {tuple(MODELS)}, got {m.type!r}")
+    _check(cfg.controller in ("mpc", "pilco"), "controller", f"must be mpc or pilco, got {cfg.controller!r}")
+    _check(cfg.controller != "pilco" or m.type == "GP", "controller",
+           f"pilco propagates moments through a GP: it needs model.type=GP, got {m.type!r}")
+    _check(cfg.pilco.policy in ("rbf", "linear"), "pilco.policy", f"must be rbf or linear, got {cfg.pilco.policy!r}")
+    _check(cfg.pilco.centres >= 1 and cfg.pilco.iterations >= 1, "pilco.centres", "centres and iterations >= 1")
+    _check(cfg.pilco.start_std > 0, "pilco.start_std", "must be positive")
+    _check(m.gp_max_points >= 2, "model.gp_max_points", "must be at least 2")
     _check(m.activation in ACTIVATIONS, "model.activation",
            f"must be one of {tuple(ACTIVATIONS)}, got {m.activation!r}")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
@@ -228,13 +254,13 @@ def validate(cfg: Config) -> Config:
     _check(cfg.trial_length is None or cfg.trial_length >= 1, "trial_length", "must be at least 1")
     _check(cfg.device == "auto" or cfg.device.split(":")[0] in ("cpu", "cuda", "mps"), "device",
            f"must be auto, cpu, cuda[:k] or mps, got {cfg.device!r}")
-    if p.propagation in ("ds", "mm"):
+    if cfg.controller == "mpc" and p.propagation in ("ds", "mm"):  # planner x model: for MPC only
         _check(m.type != "D", "planner.propagation",
                f"{p.propagation} samples from the model's distribution, but model.type D is one deterministic "
                "network: every particle would be the same (use expectation)")
         _check(p.propagation != "mm" or p.particles >= 2, "planner.particles",
                "moment matching needs at least 2 particles to fit a Gaussian")
-    if p.propagation in ("ts1", "ts_inf"):
+    if cfg.controller == "mpc" and p.propagation in ("ts1", "ts_inf"):
         _check(m.members > 1, "planner.propagation",
                f"trajectory sampling ({p.propagation}) needs an ensemble; model.type {m.type} "
                "has one member (use expectation, or model.type PE/DE)")

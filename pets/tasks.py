@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from pets.envs import CARTPOLE_SWINGUP_ID
+from pets.envs import CARTPOLE_PILCO_ID, CARTPOLE_SWINGUP_ID
 
 Tensor = torch.Tensor
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
@@ -43,6 +43,11 @@ class Task:
     obs_preprocess: Callable[[Tensor], Tensor] = lambda obs: obs
     """obs [..., obs_dim] -> network input features [..., feature_dim]."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    angles: tuple[int, ...] = ()
+    """Observation entries that are angles (moment matching augments the state with their sin and cos)."""
+    saturating_cost: tuple[Tensor, Tensor] | None = None
+    """PILCO's cost ``1 - exp(-(z - t)^T W (z - t) / 2)`` as ``(t, W)`` over the state augmented
+    by sin, cos of ``angles`` (``[obs, sin, cos]``); None: the task has no analytic cost."""
     static_obs: tuple[int, ...] = ()
     """Observation entries constant within an episode (a goal): not predicted, kept as they are."""
     wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
@@ -183,12 +188,43 @@ def _register_robotics() -> None:
     gym.register_envs(gymnasium_robotics)
 
 
+# --- the PILCO cart-pole ----------------------------------------------------------------------
+PILCO_POLE_LENGTH, PILCO_COST_WIDTH = 0.5, 0.25  # m; must match pets/envs/cartpole_pilco.*
+
+
+def pilco_cartpole_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """Minus PILCO's saturating cost of the tip's distance from upright, on ``next_obs [N, 4]``."""
+    x, theta = next_obs[..., 0], next_obs[..., 1]
+    dx = x - PILCO_POLE_LENGTH * torch.sin(theta)
+    dz = -PILCO_POLE_LENGTH * torch.cos(theta) - PILCO_POLE_LENGTH
+    return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * PILCO_COST_WIDTH**2)))
+
+
+def _tip_cost(pole_length: float, width: float) -> tuple[Tensor, Tensor]:
+    """(t, W) on ``z = [x, theta, x_dot, theta_dot, sin theta, cos theta]``: the tip is ``C z``
+    with ``C = [[1, 0, 0, 0, -l, 0], [0, 0, 0, 0, 0, -l]]`` and ``C t = (0, l)`` (upright)."""
+    C = torch.zeros(2, 6, dtype=torch.float64)
+    C[0, 0], C[0, 4], C[1, 5] = 1.0, -pole_length, -pole_length
+    target = torch.tensor([0.0, torch.pi, 0.0, 0.0, 0.0, -1.0], dtype=torch.float64)
+    return target, C.T @ C / width**2
+
+
 TASKS: dict[str, Task] = {
     "cartpole_swingup": Task(
         name="cartpole_swingup",
         env_id=CARTPOLE_SWINGUP_ID,
         reward_fn=swingup_reward,
         obs_preprocess=cartpole_preprocess,
+        angles=(1,),
+        saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
+    ),
+    "cartpole_pilco": Task(
+        name="cartpole_pilco",
+        env_id=CARTPOLE_PILCO_ID,
+        reward_fn=pilco_cartpole_reward,
+        obs_preprocess=cartpole_preprocess,
+        angles=(1,),
+        saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
     ),
     "halfcheetah": Task(
         name="halfcheetah", env_id="HalfCheetah-v5", reward_fn=halfcheetah_reward,

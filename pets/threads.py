@@ -72,15 +72,16 @@ class ThreadBudget:
         self.entry: Path | None = None
         if threads is not None:
             torch.set_num_threads(threads)
-        if self.shared:
-            try:
-                registry.mkdir(parents=True, exist_ok=True)
-                self.entry = registry / str(os.getpid())
-                self.entry.touch()
-                atexit.register(self.close)
-            except OSError:  # an unwritable temp folder: fall back to torch's default
-                self.shared = False
-            self.refresh()
+        # Every run registers, a fixed one too, so that the shared ones count it; only the
+        # shared ones follow the count.
+        try:
+            registry.mkdir(parents=True, exist_ok=True)
+            self.entry = registry / str(os.getpid())
+            self.entry.touch()
+            atexit.register(self.close)
+        except OSError:  # an unwritable temp folder: fall back to torch's default
+            self.shared, self.entry = False, None
+        self.refresh()
 
     def refresh(self) -> None:
         if not self.shared or time.monotonic() < self.next_check:

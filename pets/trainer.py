@@ -59,6 +59,9 @@ class Trainer:
                     epochs = parts.model.fit(parts.buffer.transitions(), parts.fit_rng, on_epoch=parts.threads.refresh)
                     self._log_epochs(epochs)
                     metrics |= epochs[-1] | {"model/epochs": len(epochs), "time/train_s": time.perf_counter() - start}
+                    update_start = time.perf_counter()
+                    metrics |= parts.agent.update(parts.buffer.transitions())  # e.g. PILCO's policy search
+                    metrics["time/update_s"] = time.perf_counter() - update_start
 
                 # 2. Act for one episode: random actions first, then MPC on the model; the data is kept.
                 agent = parts.agent if trial >= 1 else parts.random_agent
@@ -144,14 +147,13 @@ class Trainer:
             "history": self.history,
             "epochs_logged": self.epochs_logged,
             "wall_s": self.wall_s,
-            "candidates_evaluated": agent["candidates_evaluated"],
+            "agent": agent,
             "model": parts.model.state_dict(),
             "buffer": parts.buffer.state_dict(),
             "rng": {
                 "python": random.getstate(),
                 "numpy_global": (np_state[0], torch.from_numpy(np_state[1].astype(np.int64)), *np_state[2:]),
                 "torch_global": torch.get_rng_state(),
-                "planner": agent["generator"],
                 "fit": parts.fit_rng.bit_generator.state,
                 "random_agent": parts.random_agent.state_dict(),
                 "env": parts.env.unwrapped.np_random.bit_generator.state,
@@ -165,8 +167,11 @@ class Trainer:
             rng = state["rng"]
             parts.model.load_state_dict(state["model"])
             parts.buffer.load_state_dict(state["buffer"])
-            parts.agent.load_state_dict({"candidates_evaluated": state["candidates_evaluated"],
-                                         "generator": rng["planner"]})
+            if "agent" in state:
+                parts.agent.load_state_dict(state["agent"])
+            else:  # checkpoints written before agents had a state dict of their own
+                parts.agent.load_state_dict({"candidates_evaluated": state["candidates_evaluated"],
+                                             "generator": rng["planner"]})
             parts.random_agent.load_state_dict(rng["random_agent"])
             self.next_trial, self.history = int(state["next_trial"]), list(state["history"])
             self.epochs_logged, self.wall_s = int(state["epochs_logged"]), float(state["wall_s"])

@@ -112,3 +112,23 @@ def test_policy_search_lowers_the_predicted_cost():
         before = float(objective())
     after = optimize_policy(policy, objective, iterations=30)
     assert after < before - 0.5, (before, after)
+
+
+def test_the_pilco_loop_runs_from_train_py_and_resumes(tmp_path):
+    """The whole loop on the PILCO cart-pole, tiny: GP fit, policy search, a trial, a checkpoint."""
+    import json
+    from pathlib import Path
+
+    import train
+
+    config = str(Path(__file__).parents[1] / "configs" / "cartpole_pilco.yaml")
+    small = ["trials=1", "trial_length=10", "pilco.iterations=3", "pilco.centres=5", "model.gp_iterations=5",
+             "progress=false", "tensorboard=false", f"run_dir={tmp_path}"]
+    assert train.main(["--config", config, *small]) == 0
+    (run_dir,) = tmp_path.iterdir()
+    rows = [json.loads(line) for line in (run_dir / "trials.jsonl").read_text().splitlines()]
+    assert [row["trial"] for row in rows] == [0, 1]
+    assert rows[1]["pilco/predicted_cost"] <= rows[1]["pilco/predicted_cost_before"]
+    assert rows[1]["model/gp_points"] == 10
+    assert train.main(["--resume", str(run_dir), "trials=2", "progress=false"]) == 0
+    assert len((run_dir / "trials.jsonl").read_text().splitlines()) == 3

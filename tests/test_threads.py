@@ -39,6 +39,7 @@ def test_a_fixed_count_is_kept(tmp_path, monkeypatch):
         budget = ThreadBudget(1, registry=tmp_path, interval_s=0.0)
         budget.refresh()
         assert torch.get_num_threads() == 1 and not budget.shared
-        assert not (tmp_path / str(os.getpid())).exists()  # a fixed run does not register
+        assert (tmp_path / str(os.getpid())).exists()  # a fixed run registers, so that shared runs count it
+        budget.close()
     finally:
         torch.set_num_threads(before)

@@ -39,6 +39,10 @@ class MPCAgent:
         self.mean = self.middle.clone()
         self.previous_elites = None
 
+    def update(self, data) -> dict[str, float]:
+        """Nothing to improve between trials: MPC plans afresh on the model at every step."""
+        return {}
+
     def state_dict(self) -> dict[str, Any]:
         """What outlives an episode: the planner's random stream and the candidates counted."""
         return {"candidates_evaluated": self.candidates_evaluated, "generator": self.generator.get_state()}

@@ -13,11 +13,13 @@ expected saturating cost; its gradient comes from autograd through every step.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Protocol
+from typing import Any, Protocol
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from pets.control.policies import LinearPolicy, RBFPolicy
 from pets.models.gp import ExactGP
 from pets.models.moments import Gaussian, expected_saturating_cost, trig_augment
 
@@ -95,3 +97,61 @@ def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], it
                 parameter.copy_(old)
             value = objective()
     return float(value)
+
+
+class PILCOAgent:
+    """PILCO's controller: a squashed RBF (or linear) policy, improved after every model fit by
+    L-BFGS on the predicted long-term cost from the start-state distribution, then run as is.
+
+    The start distribution is ``N(mean of the trials' first observations, start_std^2 I)``.
+    """
+
+    def __init__(self, model, task, cfg, lower: np.ndarray, upper: np.ndarray, horizon: int,
+                 generator: torch.Generator):
+        self.model, self.task, self.cfg, self.horizon = model, task, cfg, horizon
+        self.angles = tuple(task.angles)
+        self.centre = torch.as_tensor((upper + lower) / 2, dtype=torch.float64)
+        u_max = torch.as_tensor((upper - lower) / 2, dtype=torch.float64)
+        in_dim = model.obs_dim + 2 * len(self.angles)
+        self.policy = (RBFPolicy(in_dim, u_max, cfg.centres, generator=generator) if cfg.policy == "rbf"
+                       else LinearPolicy(in_dim, u_max, generator=generator))
+        target, weight = task.saturating_cost
+        self.cost = saturating_cost(self.angles, target, weight)
+        self.starts: list[np.ndarray] = []
+
+    def reset(self) -> None:
+        pass
+
+    def start_distribution(self, data) -> Gaussian:
+        starts = torch.as_tensor(data.obs[:: self.horizon], dtype=torch.float64)  # trials of fixed length
+        return Gaussian(starts.mean(0), self.cfg.start_std**2 * torch.eye(starts.shape[1], dtype=torch.float64))
+
+    def update(self, data) -> dict[str, float]:
+        """Improve the policy on the freshly fitted model; returns the predicted costs."""
+        start = self.start_distribution(data)
+
+        def objective() -> Tensor:
+            return long_term_cost(start, self.policy, self.model.gp, self.angles, self.cost, self.horizon)[0]
+
+        with torch.no_grad():
+            before = float(objective())
+        after = optimize_policy(self.policy, objective, self.cfg.iterations)
+        return {"pilco/predicted_cost_before": before, "pilco/predicted_cost": after}
+
+    def predicted_states(self, data) -> list[Gaussian]:
+        with torch.no_grad():
+            return long_term_cost(self.start_distribution(data), self.policy, self.model.gp, self.angles,
+                                  self.cost, self.horizon)[1]
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(obs, dtype=torch.float64)
+        angle = x[list(self.angles)]
+        z = torch.cat([x, torch.sin(angle), torch.cos(angle)])
+        return (self.centre + self.policy(z[None])[0]).numpy()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"policy": self.policy.state_dict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.policy.load_state_dict(state["policy"])

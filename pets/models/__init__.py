@@ -11,6 +11,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from pets.models.ensemble import EnsembleModel
+from pets.models.gp_dynamics import GPDynamics
 
 if TYPE_CHECKING:
     from pets.config import ModelConfig
@@ -26,6 +27,11 @@ def ensemble_for_task(obs_dim: int, act_dim: int, cfg: ModelConfig, task: Task, 
                          static_obs=task.static_obs, holdout_salt=seed)
 
 
+def gp_for_task(obs_dim: int, act_dim: int, cfg: ModelConfig, task: Task, seed: int) -> GPDynamics:
+    """PILCO's GP model; the task's reward must be given (a GP learns no reward here)."""
+    return GPDynamics(obs_dim, act_dim, cfg, task.angles, seed)
+
+
 ModelBuilder = Callable[[int, int, "ModelConfig", "Task", int], "DynamicsModel"]
 
 MODELS: dict[str, ModelBuilder] = {
@@ -33,4 +39,5 @@ MODELS: dict[str, ModelBuilder] = {
     "P": ensemble_for_task,  # one probabilistic network
     "DE": ensemble_for_task,  # deterministic ensemble
     "D": ensemble_for_task,  # one deterministic network
+    "GP": gp_for_task,  # exact GPs, one per observation entry (PILCO)
 }

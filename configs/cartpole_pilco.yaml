@@ -1,0 +1,17 @@
+# PILCO on the PILCO reference cart-pole (pole 0.5 m, 0.5 kg each, friction 0.1, 0.1 s control
+# period, 4 s trials, +-10 N): GP dynamics, moment matching, an RBF policy with 50 centres
+# improved by L-BFGS on the predicted cost after every fit. One random trial first.
+task: cartpole_pilco
+controller: pilco
+trials: 10
+random_trials: 1
+video_every: 0
+model:
+  type: GP
+  gp_max_points: 300
+  gp_iterations: 100
+pilco:
+  policy: rbf
+  centres: 50
+  iterations: 50
+  start_std: 0.1

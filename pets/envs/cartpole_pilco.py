@@ -1,0 +1,58 @@
+"""The PILCO reference cart-pole (Deisenroth & Rasmussen, 2011) as a MuJoCo gymnasium env.
+
+Observation ``[x, theta, x_dot, theta_dot]`` (m, rad, m/s, rad/s); theta = 0 hangs down,
+theta = pi is upright. One action, the force on the cart in [-10, 10] N, held for the control
+period of 0.1 s (10 physics steps of 0.01 s). Trials last 40 steps (4 s). The start hangs down
+with N(0, 0.1^2) noise on every state entry. The reward is minus PILCO's saturating cost,
+``-(1 - exp(-d^2 / (2 * 0.25^2)))`` with ``d`` the distance of the pole tip from its upright
+position (0, 0.5); ``info["tip_distance"]`` gives ``d`` for the success rule.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+POLE_LENGTH = 0.5  # m
+COST_WIDTH = 0.25  # m
+MODEL_PATH = Path(__file__).with_name("cartpole_pilco.xml")
+
+
+def tip_distance(obs: np.ndarray) -> np.ndarray:
+    """Distance ``[...]`` of the pole tip from the upright tip position, in metres."""
+    x, theta = obs[..., 0], obs[..., 1]
+    dx, dz = x - POLE_LENGTH * np.sin(theta), -POLE_LENGTH * np.cos(theta) - POLE_LENGTH
+    return np.sqrt(dx**2 + dz**2)
+
+
+class CartpolePilcoEnv(MujocoEnv):
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
+
+    def __init__(self, render_mode: str | None = None, width: int = 160, height: int = 120,
+                 init_noise: float = 0.1):
+        self.init_noise = init_noise
+        observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
+        super().__init__(str(MODEL_PATH), frame_skip=10, observation_space=observation_space,
+                         render_mode=render_mode, width=width, height=height, camera_name="side")
+
+    def _get_obs(self) -> np.ndarray:
+        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)
+
+    def step(self, action):
+        action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
+        self.do_simulation(action, self.frame_skip)
+        obs = self._get_obs()
+        distance = float(tip_distance(obs))
+        reward = -(1.0 - np.exp(-(distance**2) / (2 * COST_WIDTH**2)))
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, False, False, {"tip_distance": distance}
+
+    def reset_model(self) -> np.ndarray:
+        qpos = self.init_qpos + self.np_random.normal(0.0, self.init_noise, size=self.model.nq)
+        qvel = self.init_qvel + self.np_random.normal(0.0, self.init_noise, size=self.model.nv)
+        self.set_state(qpos, qvel)
+        return self._get_obs()

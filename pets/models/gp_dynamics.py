@@ -1,0 +1,95 @@
+"""PILCO's dynamics model behind the model seam: one exact GP per observation entry, inputs
+``[non-angle obs, sin angles, cos angles, action]``, targets ``next_obs - obs`` (prior mean:
+the current state), hyperparameters by the marginal likelihood at every fit (warm-started from
+the last fit), float64.
+
+Beyond ``model.gp_max_points`` transitions the GP is fitted on a random subset of that size
+(a sparse GP is the better answer and is not written yet). Its planning view lets the
+particle planners use it too: one member, Gaussian outputs (posterior variance + noise).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from pets.config import ModelConfig
+from pets.models.base import Transitions
+from pets.models.gp import ExactGP, GPParameters, fit_hyperparameters
+
+
+def gp_inputs(obs: Tensor, action: Tensor, angles: tuple[int, ...]) -> Tensor:
+    """``[..., obs_dim]``, ``[..., act_dim]`` -> ``[..., obs_dim + len(angles) + act_dim]``."""
+    plain = [i for i in range(obs.shape[-1]) if i not in angles]
+    angle = obs[..., list(angles)]
+    return torch.cat([obs[..., plain], torch.sin(angle), torch.cos(angle), action], dim=-1)
+
+
+class GPView:
+    """The GP as ``PlanningView``: one member; the output is the state difference."""
+
+    members, probabilistic, learned_reward, learned_termination = 1, True, False, False
+
+    def __init__(self, gp: ExactGP, angles: tuple[int, ...], dtype: torch.dtype):
+        self.gp, self.angles, self.dtype = gp, angles, dtype
+        self.out_dim = gp.targets.shape[1]
+        self.noise_var = torch.exp(2 * gp.params.log_noise_std)
+
+    def distribution(self, obs: Tensor, action: Tensor) -> tuple[Tensor, Tensor]:
+        flat = gp_inputs(obs, action, self.angles).reshape(-1, obs.shape[-1] + len(self.angles) + action.shape[-1])
+        mean, var = self.gp.predict(flat)
+        logvar = torch.log((var + self.noise_var).clamp_min(1e-12))
+        shape = (*obs.shape[:-1], self.out_dim)
+        return mean.float().reshape(shape), logvar.float().reshape(shape)
+
+    def advance(self, obs: Tensor, out: Tensor) -> tuple[Tensor, Tensor]:
+        return obs + out, out[..., :0]
+
+
+class GPDynamics:
+    def __init__(self, obs_dim: int, act_dim: int, cfg: ModelConfig, angles: tuple[int, ...] = (), seed: int = 0):
+        self.obs_dim, self.act_dim, self.cfg, self.angles = obs_dim, act_dim, cfg, tuple(angles)
+        self.device = torch.device("cpu")  # float64 linear algebra on n <= a few hundred points
+        self.gp: ExactGP | None = None
+        self.params: GPParameters | None = None
+
+    def to(self, device: torch.device) -> GPDynamics:
+        return self  # the GP stays on the CPU (float64); planning tensors are moved by the view's caller
+
+    def fit(self, data: Transitions, generator: np.random.Generator,
+            on_epoch: Callable[[], None] | None = None) -> list[dict[str, float]]:
+        obs = torch.as_tensor(data.obs, dtype=torch.float64)
+        action = torch.as_tensor(data.action, dtype=torch.float64)
+        inputs = gp_inputs(obs, action, self.angles)
+        targets = torch.as_tensor(data.next_obs, dtype=torch.float64) - obs
+        if not (torch.isfinite(inputs).all() and torch.isfinite(targets).all()):
+            raise FloatingPointError("the GP's training data is non-finite (NaN or inf in the observations)")
+        if len(inputs) > self.cfg.gp_max_points:
+            keep = np.sort(generator.choice(len(inputs), self.cfg.gp_max_points, replace=False))
+            inputs, targets = inputs[keep], targets[keep]
+        if on_epoch is not None:
+            on_epoch()
+        self.params, nlml = fit_hyperparameters(inputs, targets, steps=self.cfg.gp_iterations, init=self.params)
+        self.gp = ExactGP(inputs, targets, self.params)
+        return [{"model/gp_nlml": float(nlml.mean()), "model/gp_points": float(len(inputs)),
+                 "model/gp_jitter": self.gp.jitter,
+                 "model/gp_noise_std_mean": float(torch.exp(self.params.log_noise_std).mean())}]
+
+    def planning_view(self, dtype: torch.dtype = torch.float32) -> GPView:
+        if self.gp is None:
+            raise RuntimeError("the GP has not been fitted yet")
+        return GPView(self.gp, self.angles, dtype)
+
+    def state_dict(self) -> dict[str, Any]:
+        if self.gp is None:
+            return {}
+        return {"inputs": self.gp.inputs, "targets": self.gp.targets, **self.params._asdict()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state:
+            self.params = GPParameters(state["log_lengthscales"], state["log_signal_std"], state["log_noise_std"])
+            self.gp = ExactGP(state["inputs"], state["targets"], self.params)
