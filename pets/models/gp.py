@@ -122,9 +122,11 @@ def se_moments(inputs: Tensor, beta: Tensor, params: GPParameters, mean: Tensor,
     uMw = torch.einsum("abik,bjk->abij", uM, scaled)
     wMu = torch.einsum("abjk,aik->abij", wM, scaled)
     exponent = 0.5 * (uMu[..., :, None] + wMw[..., None, :] + uMw + wMu)
-    log_Q = log_k[:, None, :, None] + log_k[None, :, None, :] + exponent
-    Q = torch.exp(log_Q) / torch.linalg.det(R).sqrt()[..., None, None]  # [E, E, n, n]
-    second = torch.einsum("ai,abij,bj->ab", beta, Q, beta)
+    # One [E, E, n, n] tensor kept for the backward pass: everything folded into one exp.
+    log_Q = (log_k[:, None, :, None] + log_k[None, :, None, :] + exponent
+             - 0.5 * torch.logdet(R)[..., None, None])
+    Q = torch.exp(log_Q)  # [E, E, n, n]
+    second = (torch.einsum("abij,bj->abi", Q, beta) * beta[:, None, :]).sum(-1)
     out_cov = second - out_mean[:, None] * out_mean[None, :]
     if inverse is not None:  # the model's own uncertainty: s_a^2 - tr((K_a + n_a^2 I)^-1 Q_aa)
         diagonal = torch.arange(len(beta))
