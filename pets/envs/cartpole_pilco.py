@@ -13,8 +13,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from gymnasium import spaces
-from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+from pets.envs.cartpole_swingup import MujocoCartpoleEnv
 
 POLE_LENGTH = 0.5  # m
 COST_WIDTH = 0.25  # m
@@ -28,18 +28,9 @@ def tip_distance(obs: np.ndarray) -> np.ndarray:
     return np.sqrt(dx**2 + dz**2)
 
 
-class CartpolePilcoEnv(MujocoEnv):
+class CartpolePilcoEnv(MujocoCartpoleEnv):
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
-
-    def __init__(self, render_mode: str | None = None, width: int = 160, height: int = 120,
-                 init_noise: float = 0.1):
-        self.init_noise = init_noise
-        observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
-        super().__init__(str(MODEL_PATH), frame_skip=10, observation_space=observation_space,
-                         render_mode=render_mode, width=width, height=height, camera_name="side")
-
-    def _get_obs(self) -> np.ndarray:
-        return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)
+    model_path, frame_skip_steps = MODEL_PATH, 10
 
     def step(self, action):
         action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
@@ -50,9 +41,3 @@ class CartpolePilcoEnv(MujocoEnv):
         if self.render_mode == "human":
             self.render()
         return obs, reward, False, False, {"tip_distance": distance}
-
-    def reset_model(self) -> np.ndarray:
-        qpos = self.init_qpos + self.np_random.normal(0.0, self.init_noise, size=self.model.nq)
-        qvel = self.init_qvel + self.np_random.normal(0.0, self.init_noise, size=self.model.nv)
-        self.set_state(qpos, qvel)
-        return self._get_obs()

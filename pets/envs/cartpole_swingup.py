@@ -32,18 +32,34 @@ def swingup_reward_np(next_obs: np.ndarray, action: np.ndarray) -> np.ndarray:
     return np.exp(-distance_sq / POLE_LENGTH**2) - ACTION_COST * np.sum(action**2, axis=-1)
 
 
-class CartpoleSwingupEnv(MujocoEnv):
-    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 25}
+class MujocoCartpoleEnv(MujocoEnv):
+    """What the cart-pole envs share: observation ``[x, theta, x_dot, theta_dot]`` from qpos ++
+    qvel, the start hanging down with N(0, init_noise^2) noise on every entry. Subclasses set
+    ``model_path`` and ``frame_skip_steps`` and write ``step``."""
+
+    model_path: Path
+    frame_skip_steps: int
 
     def __init__(self, render_mode: str | None = None, width: int = 160, height: int = 120,
                  init_noise: float = 0.1):
         self.init_noise = init_noise
         observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
-        super().__init__(str(MODEL_PATH), frame_skip=2, observation_space=observation_space,
+        super().__init__(str(self.model_path), frame_skip=self.frame_skip_steps, observation_space=observation_space,
                          render_mode=render_mode, width=width, height=height, camera_name="side")
 
     def _get_obs(self) -> np.ndarray:
         return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)
+
+    def reset_model(self) -> np.ndarray:
+        qpos = self.init_qpos + self.np_random.normal(0.0, self.init_noise, size=self.model.nq)
+        qvel = self.init_qvel + self.np_random.normal(0.0, self.init_noise, size=self.model.nv)
+        self.set_state(qpos, qvel)
+        return self._get_obs()
+
+
+class CartpoleSwingupEnv(MujocoCartpoleEnv):
+    metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 25}
+    model_path, frame_skip_steps = MODEL_PATH, 2
 
     def step(self, action):
         action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low,
@@ -55,9 +71,3 @@ class CartpoleSwingupEnv(MujocoEnv):
             self.render()
         tip = pole_tip(obs[0], obs[1])
         return obs, reward, False, False, {"tip_x": tip[0], "tip_z": tip[1]}
-
-    def reset_model(self) -> np.ndarray:
-        qpos = self.init_qpos + self.np_random.normal(0.0, self.init_noise, size=self.model.nq)
-        qvel = self.init_qvel + self.np_random.normal(0.0, self.init_noise, size=self.model.nv)
-        self.set_state(qpos, qvel)
-        return self._get_obs()
