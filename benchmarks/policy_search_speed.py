@@ -8,7 +8,9 @@ The system is cart-pole sized (state [x, x_dot, theta_dot, theta], theta an angl
 hyperparameters (the cost of an evaluation does not depend on what the data are), and the
 policy an RBF network with 50 centres. Reports the median seconds per evaluation + gradient,
 the peak resident memory during the evaluations (sampled every millisecond) and the resident
-memory after each, to show it stays flat. Writes the raw numbers as JSON.
+memory after each, to show it stays flat. Writes the raw numbers as JSON. glibc keeps freed
+memory mapped, so the resident set overstates what is live; run with
+``MALLOC_MMAP_THRESHOLD_=131072`` (every large tensor mapped and unmapped) to see the live peak.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ def main() -> None:
     parser.add_argument("--points", type=int, default=300)
     parser.add_argument("--horizon", type=int, default=40)
     parser.add_argument("--iterations", type=int, default=15)
+    parser.add_argument("--checkpoint-steps", action="store_true", help="recompute each step in the backward pass")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "policy_search_speed.json")
     args = parser.parse_args()
 
@@ -73,14 +76,15 @@ def main() -> None:
     for _ in range(args.iterations):
         policy.zero_grad()
         tic = time.perf_counter()
-        value, _ = long_term_cost(start, policy, gp, ANGLES, cost, args.horizon)
+        value, _ = long_term_cost(start, policy, gp, ANGLES, cost, args.horizon, args.checkpoint_steps)
         value.backward()
         seconds.append(time.perf_counter() - tic)
         after_each.append(resident_bytes())
     running = False
     sampler.join()
     seconds_sorted = sorted(seconds)
-    result = {"points": n, "horizon": args.horizon, "iterations": args.iterations, "threads": torch.get_num_threads(),
+    result = {"checkpoint_steps": args.checkpoint_steps, "points": n, "horizon": args.horizon,
+              "iterations": args.iterations, "threads": torch.get_num_threads(),
               "seconds": seconds, "median_s": seconds_sorted[len(seconds) // 2],
               "resident_before_bytes": before, "peak_resident_bytes": max(samples),
               "resident_after_each_bytes": after_each}

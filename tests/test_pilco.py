@@ -132,3 +132,19 @@ def test_the_pilco_loop_runs_from_train_py_and_resumes(tmp_path):
     assert rows[1]["model/gp_points"] == 10
     assert train.main(["--resume", str(run_dir), "trials=2", "progress=false"]) == 0
     assert len((run_dir / "trials.jsonl").read_text().splitlines()) == 3
+
+
+def test_checkpointed_steps_give_the_same_cost_and_gradient():
+    gp, state = pendulum_like_gp(), start()
+    policy = RBFPolicy(4, torch.tensor([2.0]), centres=5, generator=torch.Generator().manual_seed(6))
+    cost = saturating_cost(ANGLES, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64),
+                           torch.eye(4, dtype=torch.float64) / 0.5**2)
+    results = []
+    for checkpointed in (False, True):
+        policy.zero_grad()
+        value, _ = long_term_cost(state, policy, gp, ANGLES, cost, horizon=4, checkpoint_steps=checkpointed)
+        value.backward()
+        results.append((value.detach(), [p.grad.clone() for p in policy.parameters()]))
+    torch.testing.assert_close(results[0][0], results[1][0])
+    for plain, checkpointed in zip(results[0][1], results[1][1]):
+        torch.testing.assert_close(plain, checkpointed)

@@ -17,6 +17,7 @@ from typing import Any, Protocol
 
 import numpy as np
 import torch
+import torch.utils.checkpoint
 from torch import Tensor
 
 from pets.control.policies import LinearPolicy, RBFPolicy
@@ -66,13 +67,26 @@ def saturating_cost(angles: tuple[int, ...], target: Tensor, weight: Tensor) -> 
 
 
 def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...],
-                   cost: Callable[[Gaussian], Tensor], horizon: int) -> tuple[Tensor, list[Gaussian]]:
-    """``sum_{t=1..horizon} E[c(x_t)]`` and the predicted state distributions ``x_1 .. x_horizon``."""
-    total, states, state = torch.zeros((), dtype=torch.float64), [], start
+                   cost: Callable[[Gaussian], Tensor], horizon: int, checkpoint_steps: bool = False
+                   ) -> tuple[Tensor, list[Gaussian]]:
+    """``sum_{t=1..horizon} E[c(x_t)]`` and the predicted state distributions ``x_1 .. x_horizon``.
+
+    With ``checkpoint_steps`` (and gradients on), each step keeps only its input for the backward
+    pass and is recomputed there: at 300 points x 40 steps the live peak fell from 0.93 to 0.44 GB
+    and the time rose by 65% (docs/results.md), so it is off by default."""
+
+    def step(mean: Tensor, cov: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        nxt = propagate(Gaussian(mean, cov), policy, gp, angles)
+        return nxt.mean, nxt.cov, cost(nxt)
+
+    total, states, mean, cov = torch.zeros((), dtype=torch.float64), [], start.mean, start.cov
     for _ in range(horizon):
-        state = propagate(state, policy, gp, angles)
-        states.append(state)
-        total = total + cost(state)
+        if checkpoint_steps and torch.is_grad_enabled():
+            mean, cov, step_cost = torch.utils.checkpoint.checkpoint(step, mean, cov, use_reentrant=False)
+        else:
+            mean, cov, step_cost = step(mean, cov)
+        states.append(Gaussian(mean, cov))
+        total = total + step_cost
     return total, states
 
 
