@@ -104,16 +104,21 @@ def build(cfg: Config, task: Task, make: Callable[..., gym.Env] | None = None, *
             print(f"videos off: {note}", file=sys.stderr, flush=True)
             record_video = False
     env = make_env(task, make or task.make_env, record_video)
+    try:  # whatever is refused below, the env is closed
+        return _build_on(cfg, task, env, device, record_video)
+    except BaseException:
+        env.close()
+        raise
+
+
+def _build_on(cfg: Config, task: Task, env: gym.Env, device: torch.device, record_video: bool) -> Parts:
     space = env.action_space
     obs_dim, act_dim = env.observation_space.shape[0], space.shape[0]
     max_steps = cfg.trial_length or env.spec.max_episode_steps or 1000
     capacity = (cfg.trials + cfg.random_trials) * max_steps
-    try:  # refuse what cannot fit before allocating any of it (out: deltas + reward + termination, at most)
-        in_dim = task.obs_preprocess(torch.zeros(1, obs_dim)).shape[-1] + act_dim
-        check_memory(cfg, obs_dim, act_dim, in_dim, obs_dim + 2, capacity, device)
-    except ConfigError:
-        env.close()
-        raise
+    # Refuse what cannot fit before allocating any of it (out: deltas + reward + termination, at most).
+    in_dim = task.obs_preprocess(torch.zeros(1, obs_dim)).shape[-1] + act_dim
+    check_memory(cfg, obs_dim, act_dim, in_dim, obs_dim + 2, capacity, device)
     buffer = ReplayBuffer(obs_dim, act_dim, capacity=capacity)
     model = MODELS[cfg.model.type](obs_dim, act_dim, cfg.model, task, cfg.seed).to(device)
     # Independent, reproducible streams for each consumer of randomness.
@@ -122,11 +127,9 @@ def build(cfg: Config, task: Task, make: Callable[..., gym.Env] | None = None, *
     planner_generator = torch.Generator(device).manual_seed(cfg.seed)
     if cfg.controller == "pilco":
         if task.saturating_cost is None or task.reward_fn is None:
-            env.close()
             raise UnsupportedTaskError(f"task {task.name!r} has no analytic saturating cost: PILCO needs one "
                                        "(pets.tasks.Task.saturating_cost)")
         if not np.allclose(space.low, -space.high):
-            env.close()
             raise UnsupportedTaskError(f"task {task.name!r}: PILCO's squashed policy needs symmetric action bounds")
         agent = PILCOAgent(model, task, cfg.pilco, space.low, space.high, max_steps,
                            torch.Generator().manual_seed(cfg.seed))

@@ -212,7 +212,8 @@ def validate(cfg: Config) -> Config:
     _check(cfg.controller != "pilco" or m.type == "GP", "controller",
            f"pilco propagates moments through a GP: it needs model.type=GP, got {m.type!r}")
     _check(cfg.pilco.policy in ("rbf", "linear"), "pilco.policy", f"must be rbf or linear, got {cfg.pilco.policy!r}")
-    _check(cfg.pilco.centres >= 1 and cfg.pilco.iterations >= 1, "pilco.centres", "centres and iterations >= 1")
+    _check(cfg.pilco.centres >= 1, "pilco.centres", f"must be at least 1, got {cfg.pilco.centres}")
+    _check(cfg.pilco.iterations >= 1, "pilco.iterations", f"must be at least 1, got {cfg.pilco.iterations}")
     _check(cfg.pilco.start_std > 0, "pilco.start_std", "must be positive")
     _check(m.gp_max_points >= 2, "model.gp_max_points", "must be at least 2")
     _check(m.activation in ACTIVATIONS, "model.activation",

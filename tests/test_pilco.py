@@ -4,9 +4,10 @@ policy search that lowers the predicted cost."""
 
 import torch
 
-from pets.control.pilco import gp_input_index, long_term_cost, optimize_policy, propagate, saturating_cost
+from pets.control.pilco import long_term_cost, optimize_policy, propagate, saturating_cost
 from pets.control.policies import LinearPolicy, RBFPolicy
 from pets.models.gp import ExactGP, GPParameters
+from pets.models.gp_dynamics import gp_input_index
 from pets.models.moments import Gaussian
 
 ANGLES = (1,)  # state [position, angle]

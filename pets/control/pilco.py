@@ -22,21 +22,13 @@ from torch import Tensor
 
 from pets.control.policies import LinearPolicy, RBFPolicy
 from pets.models.gp import ExactGP
+from pets.models.gp_dynamics import gp_input_index
 from pets.models.moments import Gaussian, expected_saturating_cost, trig_augment
 
 
 class GaussianPolicy(Protocol):
     def moments(self, mean: Tensor, cov: Tensor) -> tuple[Gaussian, Tensor]: ...
     def parameters(self): ...
-
-
-def gp_input_index(state_dim: int, angles: tuple[int, ...], action_dim: int) -> list[int]:
-    """Where the GP's input ``[non-angle state, sin, cos, action]`` sits in the joint vector
-    ``[state, sin, cos, action]``."""
-    k = len(angles)
-    plain = [i for i in range(state_dim) if i not in angles]
-    return plain + list(range(state_dim, state_dim + 2 * k)) + list(range(state_dim + 2 * k,
-                                                                        state_dim + 2 * k + action_dim))
 
 
 def propagate(state: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...]) -> Gaussian:

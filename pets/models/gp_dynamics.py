@@ -22,11 +22,20 @@ from pets.models.base import Transitions
 from pets.models.gp import ExactGP, GPParameters, fit_hyperparameters
 
 
+def gp_input_index(state_dim: int, angles: tuple[int, ...], action_dim: int) -> list[int]:
+    """The GP's input layout: where ``[non-angle state, sin, cos, action]`` sits in the joint
+    vector ``[state, sin angles, cos angles, action]`` (the one definition, for points here and
+    for Gaussians in ``pets.control.pilco``)."""
+    k = len(angles)
+    plain = [i for i in range(state_dim) if i not in angles]
+    return plain + list(range(state_dim, state_dim + 2 * k + action_dim))
+
+
 def gp_inputs(obs: Tensor, action: Tensor, angles: tuple[int, ...]) -> Tensor:
     """``[..., obs_dim]``, ``[..., act_dim]`` -> ``[..., obs_dim + len(angles) + act_dim]``."""
-    plain = [i for i in range(obs.shape[-1]) if i not in angles]
     angle = obs[..., list(angles)]
-    return torch.cat([obs[..., plain], torch.sin(angle), torch.cos(angle), action], dim=-1)
+    joint = torch.cat([obs, torch.sin(angle), torch.cos(angle), action], dim=-1)
+    return joint[..., gp_input_index(obs.shape[-1], angles, action.shape[-1])]
 
 
 class GPView:
