@@ -112,3 +112,28 @@ def test_the_curb_keeps_a_noiseless_fit_from_degenerating():
     assert snr < 1000, snr
     gp = ExactGP(X, torch.sin(2 * X), params)
     assert torch.isfinite(gp.beta).all()
+
+
+def test_moment_gradients_match_finite_differences():
+    """The second moments have a hand-written backward pass (it recomputes Q to save memory):
+    gradients in the input mean and covariance, the lengthscales, the weights and the inverse
+    against finite differences, for a GP (with its inverse) and an RBF network (without)."""
+    from pets.models.gp import se_moments
+
+    gp = random_gp(3, n=8, D=3, E=3)
+    g = torch.Generator().manual_seed(11)
+    A = torch.randn(3, 3, generator=g, dtype=torch.float64)
+    mean = (0.3 * torch.randn(3, generator=g, dtype=torch.float64)).requires_grad_()
+    root = (0.4 * A).requires_grad_()
+    lengths = gp.params.log_lengthscales.clone().requires_grad_()
+    beta = gp.beta.clone().requires_grad_()
+    inverse = gp.inverse.clone().requires_grad_()
+
+    def moments(mean, root, lengths, beta, inverse):
+        params = GPParameters(lengths, gp.params.log_signal_std, gp.params.log_noise_std)
+        out = se_moments(gp.inputs, beta, params, mean, root @ root.T + 0.05 * torch.eye(3, dtype=torch.float64),
+                         inverse)
+        return out.mean, out.covariance, out.input_output
+
+    assert torch.autograd.gradcheck(moments, (mean, root, lengths, beta, inverse))
+    assert torch.autograd.gradcheck(lambda m, r, l, b: moments(m, r, l, b, None), (mean, root, lengths, beta))

@@ -83,6 +83,83 @@ class ExactGP:
         return se_moments(self.inputs, self.beta, self.params, mean, covariance, self.inverse, noise)
 
 
+def _output_pairs(E: int) -> tuple[Tensor, Tensor]:
+    """The output pairs ``a <= b`` as two index vectors ``[E (E + 1) / 2]``, the E diagonal pairs first."""
+    upper = torch.triu_indices(E, E, offset=1)
+    diagonal = torch.arange(E)
+    return torch.cat([diagonal, upper[0]]), torch.cat([diagonal, upper[1]])
+
+
+def _pair_index(E: int) -> Tensor:
+    """``[E, E]``: the position of pair (a, b) (or (b, a)) in ``_output_pairs``."""
+    first, second = _output_pairs(E)
+    index = torch.empty(E, E, dtype=torch.long)
+    index[first, second] = torch.arange(len(first))
+    index[second, first] = torch.arange(len(first))
+    return index
+
+
+_WORKSPACE: dict[tuple, Tensor] = {}
+
+
+def _workspace(name: str, shape: tuple[int, ...], like: Tensor) -> Tensor:
+    """A buffer kept between calls for the ``[P, n, n]`` temporaries: allocating them afresh at
+    every step fragments glibc's heap (the resident memory then grows over iterations although
+    the live tensors do not); reusing one buffer keeps it flat and saves the page faults."""
+    key = (name, shape, like.dtype, like.device)
+    if key not in _WORKSPACE:
+        if len(_WORKSPACE) >= 8:  # the training set grew: forget the old sizes
+            _WORKSPACE.clear()
+        _WORKSPACE[key] = torch.empty(shape, dtype=like.dtype, device=like.device)
+    return _WORKSPACE[key]
+
+
+class PairSecondMoments(torch.autograd.Function):
+    """``s_p = beta_a^T Q_p beta_b - [p < E] tr(inverse_p Q_p)`` with ``Q_p = exp(left_p right_p^T)``
+    ``[n, n]``, for output pairs ``p`` (the E diagonal pairs first).
+
+    Autograd would keep every step's ``Q`` (``[P, n, n]`` float64, 7 MB at n = 300 and 4 outputs)
+    until the backward pass of the whole horizon; here the backward pass recomputes ``Q`` from
+    the small factors (one matrix product and one exp), so a step keeps ``[P, n, D + 2]`` and
+    the memory of policy search no longer grows with the horizon. Not twice differentiable."""
+
+    @staticmethod
+    def _q(left: Tensor, right: Tensor) -> Tensor:
+        shape = (left.shape[0], left.shape[1], right.shape[1])
+        return torch.bmm(left, right.transpose(1, 2), out=_workspace("Q", shape, left)).exp_()
+
+    @staticmethod
+    def forward(ctx, left: Tensor, right: Tensor, beta_first: Tensor, beta_second: Tensor,
+                inverse: Tensor | None) -> Tensor:
+        Q = PairSecondMoments._q(left, right)
+        pair_second = (torch.bmm(Q, beta_second[..., None])[..., 0] * beta_first).sum(-1)
+        if inverse is not None:
+            E = len(inverse)
+            pair_second[:E] -= torch.einsum("aij,aij->a", inverse, Q[:E])
+        ctx.save_for_backward(left, right, beta_first, beta_second, inverse)
+        return pair_second
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: Tensor):
+        left, right, beta_first, beta_second, inverse = ctx.saved_tensors
+        Q = PairSecondMoments._q(left, right)  # recomputed
+        grad_beta_first = grad[:, None] * torch.bmm(Q, beta_second[..., None])[..., 0]
+        grad_beta_second = grad[:, None] * torch.bmm(Q.transpose(1, 2), beta_first[..., None])[..., 0]
+        # d s / d log Q = W * Q with W = grad * beta_a beta_b^T (- grad * inverse on the diagonal pairs).
+        weights = torch.mul(beta_first[:, :, None], beta_second[:, None, :], out=_workspace("W", Q.shape, Q))
+        weights.mul_(grad[:, None, None])
+        grad_inverse = None
+        if inverse is not None:
+            E = len(inverse)
+            weights[:E].addcmul_(inverse, grad[:E, None, None], value=-1.0)
+            if ctx.needs_input_grad[4]:
+                grad_inverse = -grad[:E, None, None] * Q[:E]
+        weights.mul_(Q)
+        return (torch.bmm(weights, right), torch.bmm(weights.transpose(1, 2), left), grad_beta_first,
+                grad_beta_second, grad_inverse)
+
+
 def se_moments(inputs: Tensor, beta: Tensor, params: GPParameters, mean: Tensor, covariance: Tensor,
                inverse: Tensor | None = None, noise: bool = False) -> Moments:
     """Moments of ``f(x) = sum_i beta_ai k_a(x, inputs_i)`` per output ``a`` for ``x ~ N(mean,
@@ -107,31 +184,31 @@ def se_moments(inputs: Tensor, beta: Tensor, params: GPParameters, mean: Tensor,
     # Input-output covariance: S (S + L_a)^-1 sum_i beta_ai q_ai nu_i.
     input_output = covariance @ torch.einsum("edn,en->de", solved, weighted)
 
-    # Covariance: Q_ab,ij = k_a(x_i, mu) k_b(x_j, mu) |R|^-1/2 exp(z^T R^-1 S z / 2), with
-    # R = S (L_a^-1 + L_b^-1) + I and z = L_a^-1 nu_i + L_b^-1 nu_j.
+    # Covariance: Q_ab,ij = k_a(x_i, mu) k_b(x_j, mu) |R|^-1/2 exp(z^T M z / 2), with
+    # R = S (L_a^-1 + L_b^-1) + I, M = R^-1 S (symmetric: (L_a^-1 + L_b^-1 + S^-1)^-1) and
+    # z = u_i + w_j, u_i = L_a^-1 nu_i, w_j = L_b^-1 nu_j. Since z^T M z / 2 = u^T M u / 2 +
+    # w^T M w / 2 + u^T M w, the whole log Q_ab is one matrix product of [n, D + 2] factors
+    # (the per-row and per-column terms ride in two extra columns), then one exp: a single
+    # [n, n] tensor per output pair, and only the pairs a <= b (Q_ba = Q_ab^T), diagonal first.
+    E = len(beta)
+    first, second_of = _output_pairs(E)  # [P], [P]
     inverse_lengths = 1.0 / lengths_sq  # [E, D]
     scaled = nu[None] * inverse_lengths[:, None, :]  # [E, n, D]: L_a^-1 nu_i
     log_k = torch.log(signal_var)[:, None] - 0.5 * (nu[None] * scaled).sum(-1)  # [E, n]: log k_a(x_i, mu)
-    R = covariance[None, None] * (inverse_lengths[:, None, None, :] + inverse_lengths[None, :, None, :]) + eye
-    M = torch.linalg.solve(R, covariance[None, None].expand_as(R))  # [E, E, D, D]: R^-1 S
-    # z^T M z = u^T M u + u^T M w + w^T M u + w^T M w, u = L_a^-1 nu_i, w = L_b^-1 nu_j.
-    uM = torch.einsum("aid,abdk->abik", scaled, M)  # [E, E, n, D]
-    wM = torch.einsum("bjd,abdk->abjk", scaled, M)  # [E, E, n, D]
-    uMu = (uM * scaled[:, None]).sum(-1)  # [E, E, n]
-    wMw = (wM * scaled[None]).sum(-1)  # [E, E, n]
-    uMw = torch.einsum("abik,bjk->abij", uM, scaled)
-    wMu = torch.einsum("abjk,aik->abij", wM, scaled)
-    exponent = 0.5 * (uMu[..., :, None] + wMw[..., None, :] + uMw + wMu)
-    # One [E, E, n, n] tensor kept for the backward pass: everything folded into one exp.
-    log_Q = (log_k[:, None, :, None] + log_k[None, :, None, :] + exponent
-             - 0.5 * torch.logdet(R)[..., None, None])
-    Q = torch.exp(log_Q)  # [E, E, n, n]
-    second = (torch.einsum("abij,bj->abi", Q, beta) * beta[:, None, :]).sum(-1)
-    out_cov = second - out_mean[:, None] * out_mean[None, :]
-    if inverse is not None:  # the model's own uncertainty: s_a^2 - tr((K_a + n_a^2 I)^-1 Q_aa)
-        diagonal = torch.arange(len(beta))
-        trace = torch.einsum("aij,aji->a", inverse, Q[diagonal, diagonal])
-        out_cov = out_cov + torch.diag(signal_var - trace)
+    R = covariance[None] * (inverse_lengths[first] + inverse_lengths[second_of])[:, None, :] + eye  # [P, D, D]
+    M = torch.linalg.solve(R, covariance[None].expand_as(R))
+    M = 0.5 * (M + M.transpose(1, 2))
+    u, w = scaled[first], scaled[second_of]  # [P, n, D]
+    uM = u @ M  # [P, n, D]
+    row = log_k[first] + 0.5 * (uM * u).sum(-1) - 0.5 * torch.logdet(R)[:, None]  # [P, n]
+    column = log_k[second_of] + 0.5 * ((w @ M) * w).sum(-1)  # [P, n]
+    ones = torch.ones_like(row)[..., None]
+    left = torch.cat([uM, row[..., None], ones], -1)  # [P, n, D + 2]
+    right = torch.cat([w, ones, column[..., None]], -1)
+    pair_second = PairSecondMoments.apply(left, right, beta[first], beta[second_of], inverse)  # [P]
+    if inverse is not None:  # the model's own uncertainty: + s_a^2 - tr((K_a + n_a^2 I)^-1 Q_aa)
+        pair_second = pair_second + torch.cat([signal_var, torch.zeros_like(pair_second[E:])])
+    out_cov = pair_second[_pair_index(E)] - out_mean[:, None] * out_mean[None, :]
     if noise:
         out_cov = out_cov + torch.diag(torch.exp(2 * params.log_noise_std))
     return Moments(out_mean, 0.5 * (out_cov + out_cov.T), input_output)
