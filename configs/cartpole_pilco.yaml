@@ -13,5 +13,5 @@ model:
 pilco:
   policy: rbf
   centres: 50
-  iterations: 50
+  iterations: 150
   start_std: 0.1

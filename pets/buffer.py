@@ -40,6 +40,11 @@ class ReplayBuffer:
         return Transitions(*(self.data[key][: self.size] for key in ("obs", "action", "next_obs", "reward",
                                                                    "terminated")))
 
+    def last_episode(self, steps: int) -> np.ndarray:
+        """The states ``[steps + 1, obs_dim]`` of the last ``steps`` transitions (an episode's)."""
+        start = self.size - steps
+        return np.concatenate([self.data["obs"][start : self.size], self.data["next_obs"][self.size - 1 : self.size]])
+
     def state_dict(self) -> dict[str, torch.Tensor]:
         """The stored transitions, one tensor per field (for checkpoints)."""
         return {key: torch.from_numpy(self.data[key][: self.size].copy()) for key in FIELDS}

@@ -139,8 +139,11 @@ class PilcoConfig:
     """rbf (PILCO's radial-basis-function network) or linear; squashed into the action bounds."""
     centres: int = 50
     """RBF centres."""
-    iterations: int = 50
-    """L-BFGS iterations of policy search after every model fit."""
+    iterations: int = 150
+    """L-BFGS iterations of policy search after every model fit (the MATLAB reference: 150
+    line searches); at most three times that many cost evaluations."""
+    restarts: int = 0
+    """Extra policy searches from fresh policies after every fit; the best predicted cost wins."""
     start_std: float = 0.1
     """Std of the start-state distribution around the trials' mean first observation."""
 
@@ -214,6 +217,7 @@ def validate(cfg: Config) -> Config:
     _check(cfg.pilco.policy in ("rbf", "linear"), "pilco.policy", f"must be rbf or linear, got {cfg.pilco.policy!r}")
     _check(cfg.pilco.centres >= 1, "pilco.centres", f"must be at least 1, got {cfg.pilco.centres}")
     _check(cfg.pilco.iterations >= 1, "pilco.iterations", f"must be at least 1, got {cfg.pilco.iterations}")
+    _check(cfg.pilco.restarts >= 0, "pilco.restarts", f"must be at least 0, got {cfg.pilco.restarts}")
     _check(cfg.pilco.start_std > 0, "pilco.start_std", "must be positive")
     _check(m.gp_max_points >= 2, "model.gp_max_points", "must be at least 2")
     _check(m.activation in ACTIVATIONS, "model.activation",

@@ -59,6 +59,15 @@ class Logger:
             self.writer.file_writer.add_summary(Summary(value=[Summary.Value(tag=tag, image=image)]), step)
             self.writer.flush()
 
+    def figure(self, tag: str, figure, step: int) -> None:
+        """A matplotlib figure (closed afterwards) in TensorBoard's Images tab."""
+        if self.writer:
+            self.writer.add_figure(tag, figure, step, close=True)
+        else:
+            import matplotlib.pyplot as plt
+
+            plt.close(figure)
+
     def trial(self, metrics: dict[str, float]) -> None:
         """One row per trial: TensorBoard at step ``metrics['trial']``, the file, the console."""
         self.scalars({k: v for k, v in metrics.items() if k != "trial"}, int(metrics["trial"]))

@@ -95,6 +95,39 @@ def plot(groups: dict[str, list[list[dict]]], out: Path, metric: str = "eval/ret
     plt.close(fig)
 
 
+def prediction_figure(prediction, observed: np.ndarray, real_cost: np.ndarray):
+    """PILCO's figure of a trial: per state entry, the predicted mean +- 2 std over the horizon
+    (``prediction``: ``pets.control.pilco.Prediction``) against the observed states ``[T + 1, D]``,
+    and the predicted expected cost against the real cost ``[T]`` per step. A matplotlib figure,
+    or None where matplotlib (the ``plot`` extra) is missing."""
+    if importlib.util.find_spec("matplotlib") is None:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    D = observed.shape[1]
+    fig, axes = plt.subplots(1, D + 1, figsize=(2.6 * (D + 1), 2.6))
+    steps = np.arange(len(prediction.mean))
+    for d, ax in enumerate(axes[:D]):
+        mean, std = prediction.mean[:, d], prediction.std[:, d]
+        ax.fill_between(steps, mean - 2 * std, mean + 2 * std, alpha=0.25, linewidth=0)
+        ax.plot(steps, mean, label="predicted (+- 2 std)")
+        ax.plot(np.arange(len(observed)), observed[:, d], "k.", markersize=3, label="observed")
+        ax.set_title(f"state {d}", fontsize=8)
+    axes[D].plot(steps[1:], prediction.cost, label="predicted E[cost]")
+    axes[D].plot(np.arange(1, len(real_cost) + 1), real_cost, "k.", markersize=3, label="real cost")
+    axes[D].set_title("cost", fontsize=8)
+    for ax in axes:
+        ax.tick_params(labelsize=7)
+        ax.set_xlabel("step", fontsize=7)
+    axes[0].legend(fontsize=6)
+    axes[D].legend(fontsize=6)
+    fig.tight_layout()
+    return fig
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pets.plot", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

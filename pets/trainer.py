@@ -73,6 +73,10 @@ class Trainer:
                                        callbacks + ([recorder] if recorder else []))
                 progress.update(1)
                 self.record_video = self.record_video and not (recorder and recorder.failed)
+                figures = {}
+                if trial >= 1 and hasattr(agent, "episode_report"):  # e.g. PILCO: prediction against the trial
+                    report, figures = agent.episode_report(parts.buffer.last_episode(int(metrics["eval/steps"])))
+                    metrics |= report
 
                 # 3. Score the agent on fresh episodes whose data is thrown away (if asked).
                 if trial >= 1 and cfg.eval_episodes:
@@ -85,6 +89,8 @@ class Trainer:
                 self.history.append(metrics)
                 if self.logger:
                     self.logger.trial(metrics)
+                    for tag, figure in figures.items():
+                        self.logger.figure(tag, figure, trial)
                     if recorder and recorder.frames:
                         self.logger.video("video/episode", recorder.frames, self._video_fps(), trial)
                 self.next_trial = trial + 1

@@ -13,7 +13,7 @@ expected saturating cost; its gradient comes from autograd through every step.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 import torch
@@ -84,8 +84,11 @@ def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles:
 
 def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], iterations: int = 50) -> float:
     """L-BFGS on ``objective()`` (the long-term cost) over the policy's parameters; returns the
-    final value. A step whose cost is not finite is refused (the parameters go back)."""
-    optimizer = torch.optim.LBFGS(list(policy.parameters()), max_iter=iterations, line_search_fn="strong_wolfe")
+    final value. ``iterations`` bounds the L-BFGS iterations, and three times that the cost
+    evaluations (line-search trials included; the MATLAB reference allows up to 30 per line
+    search). A step whose cost is not finite is refused (the parameters go back)."""
+    optimizer = torch.optim.LBFGS(list(policy.parameters()), max_iter=iterations, max_eval=3 * iterations,
+                                  line_search_fn="strong_wolfe")
 
     def closure() -> Tensor:
         optimizer.zero_grad()
@@ -105,25 +108,56 @@ def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], it
     return float(value)
 
 
+class Prediction(NamedTuple):
+    """What policy search expects of the next trial, from the start distribution."""
+
+    mean: np.ndarray
+    """``[horizon + 1, D]``: predicted state means, the start first."""
+    std: np.ndarray
+    """``[horizon + 1, D]``."""
+    cost: np.ndarray
+    """``[horizon]``: expected cost of each predicted state after the start."""
+
+
 class PILCOAgent:
     """PILCO's controller: a squashed RBF (or linear) policy, improved after every model fit by
     L-BFGS on the predicted long-term cost from the start-state distribution, then run as is.
 
-    The start distribution is ``N(mean of the trials' first observations, start_std^2 I)``.
+    The start distribution is ``N(mean of the trials' first observations, start_std^2 I)``. At
+    the first fit the RBF centres are drawn from it (as the MATLAB reference does); each
+    ``restarts`` adds a policy search from a fresh draw, and the best predicted cost wins.
     """
 
     def __init__(self, model, task, cfg, lower: np.ndarray, upper: np.ndarray, horizon: int,
                  generator: torch.Generator):
-        self.model, self.task, self.cfg, self.horizon = model, task, cfg, horizon
+        self.model, self.task, self.cfg, self.horizon, self.generator = model, task, cfg, horizon, generator
         self.angles = tuple(task.angles)
         self.centre = torch.as_tensor((upper + lower) / 2, dtype=torch.float64)
-        u_max = torch.as_tensor((upper - lower) / 2, dtype=torch.float64)
-        in_dim = model.obs_dim + 2 * len(self.angles)
-        self.policy = (RBFPolicy(in_dim, u_max, cfg.centres, generator=generator) if cfg.policy == "rbf"
-                       else LinearPolicy(in_dim, u_max, generator=generator))
+        self.u_max = torch.as_tensor((upper - lower) / 2, dtype=torch.float64)
+        self.in_dim = model.obs_dim + 2 * len(self.angles)
+        self.policy = self._new_policy(None)
+        self.placed = False  # the centres are drawn from the start distribution at the first fit
         target, weight = task.saturating_cost
         self.cost = saturating_cost(self.angles, target, weight)
-        self.starts: list[np.ndarray] = []
+        self.prediction: Prediction | None = None
+
+    def _new_policy(self, start: Gaussian | None) -> torch.nn.Module:
+        if self.cfg.policy == "linear":
+            return LinearPolicy(self.in_dim, self.u_max, generator=self.generator)
+        if start is None:
+            return RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator)
+        x = start.mean + torch.randn(self.cfg.centres, len(start.mean), generator=self.generator,
+                                     dtype=torch.float64) @ torch.linalg.cholesky(start.cov).T
+        angle = x[:, list(self.angles)]
+        centres = torch.cat([x, torch.sin(angle), torch.cos(angle)], 1)
+        lengths = torch.ones(self.in_dim, dtype=torch.float64)
+        lengths[len(start.mean):] = 0.7  # the reference's lengthscales: 1, and 0.7 on sin/cos
+        policy = RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator)
+        with torch.no_grad():
+            policy.centres.copy_(centres)
+            policy.log_lengthscales.copy_(torch.log(lengths).expand_as(policy.log_lengthscales))
+            policy.weights.mul_(1.0 / self.cfg.centres**0.5)  # the initial action ~ N(0, (0.1 u_max)^2)
+        return policy
 
     def reset(self) -> None:
         pass
@@ -136,18 +170,43 @@ class PILCOAgent:
         """Improve the policy on the freshly fitted model; returns the predicted costs."""
         start = self.start_distribution(data)
 
-        def objective() -> Tensor:
-            return long_term_cost(start, self.policy, self.model.gp, self.angles, self.cost, self.horizon)[0]
+        def objective_of(policy: torch.nn.Module) -> Callable[[], Tensor]:
+            return lambda: long_term_cost(start, policy, self.model.gp, self.angles, self.cost, self.horizon)[0]
 
+        if not self.placed:
+            self.policy, self.placed = self._new_policy(start), True
         with torch.no_grad():
-            before = float(objective())
-        after = optimize_policy(self.policy, objective, self.cfg.iterations)
-        return {"pilco/predicted_cost_before": before, "pilco/predicted_cost": after}
+            before = float(objective_of(self.policy)())
+        best = optimize_policy(self.policy, objective_of(self.policy), self.cfg.iterations)
+        for _ in range(self.cfg.restarts):
+            fresh = self._new_policy(start)
+            value = optimize_policy(fresh, objective_of(fresh), self.cfg.iterations)
+            if value < best:
+                best, self.policy = value, fresh
+        with torch.no_grad():
+            _, states = long_term_cost(start, self.policy, self.model.gp, self.angles, self.cost, self.horizon)
+            states = [start, *states]
+            self.prediction = Prediction(
+                torch.stack([s.mean for s in states]).numpy(),
+                torch.stack([s.cov.diagonal().clamp_min(0).sqrt() for s in states]).numpy(),
+                torch.stack([self.cost(s) for s in states[1:]]).numpy())
+        return {"pilco/predicted_cost_before": before, "pilco/predicted_cost": best}
 
-    def predicted_states(self, data) -> list[Gaussian]:
+    def episode_report(self, observed: np.ndarray) -> tuple[dict[str, float], dict[str, Any]]:
+        """After a trial: its observed states ``[steps + 1, D]`` against the prediction made
+        before it. Returns scalars (the real cost of the trial under the same cost function)
+        and figures for TensorBoard (none where matplotlib is missing)."""
+        if self.prediction is None:
+            return {}, {}
         with torch.no_grad():
-            return long_term_cost(self.start_distribution(data), self.policy, self.model.gp, self.angles,
-                                  self.cost, self.horizon)[1]
+            states = torch.as_tensor(observed[1:], dtype=torch.float64)
+            zero = torch.zeros(states.shape[1], states.shape[1], dtype=torch.float64)
+            real_cost = np.array([float(self.cost(Gaussian(x, zero))) for x in states])
+        from pets.plot import prediction_figure  # matplotlib is an extra
+
+        figure = prediction_figure(self.prediction, observed, real_cost)
+        metrics = {"pilco/real_cost": float(real_cost.sum())}
+        return metrics, ({} if figure is None else {"pilco/prediction": figure})
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -157,7 +216,11 @@ class PILCOAgent:
         return (self.centre + self.policy(z[None])[0]).numpy()
 
     def state_dict(self) -> dict[str, Any]:
-        return {"policy": self.policy.state_dict()}
+        return {"policy": self.policy.state_dict(), "placed": self.placed,
+                "generator": self.generator.get_state()}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.policy.load_state_dict(state["policy"])
+        self.placed = state.get("placed", True)  # older checkpoints: the policy had been searched
+        if "generator" in state:
+            self.generator.set_state(state["generator"])

@@ -5,7 +5,8 @@ theta = pi is upright. One action, the force on the cart in [-10, 10] N, held fo
 period of 0.1 s (10 physics steps of 0.01 s). Trials last 40 steps (4 s). The start hangs down
 with N(0, 0.1^2) noise on every state entry. The reward is minus PILCO's saturating cost,
 ``-(1 - exp(-d^2 / (2 * 0.25^2)))`` with ``d`` the distance of the pole tip from its upright
-position (0, 0.5); ``info["tip_distance"]`` gives ``d`` for the success rule.
+position (0, 0.5); ``info["tip_distance"]`` gives ``d``; ``info["is_success"]`` applies Kamthe & Deisenroth's
+success rule: the tip within 8 cm of upright for the last 10 steps (so far).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from pets.envs.cartpole_swingup import MujocoCartpoleEnv
 
 POLE_LENGTH = 0.5  # m
 COST_WIDTH = 0.25  # m
+SUCCESS_DISTANCE, SUCCESS_STEPS = 0.08, 10  # m, steps
 MODEL_PATH = Path(__file__).with_name("cartpole_pilco.xml")
 
 
@@ -32,6 +34,10 @@ class CartpolePilcoEnv(MujocoCartpoleEnv):
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
     model_path, frame_skip_steps = MODEL_PATH, 10
 
+    def reset_model(self):
+        self.recent_distances: list[float] = []
+        return super().reset_model()
+
     def step(self, action):
         action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
         self.do_simulation(action, self.frame_skip)
@@ -40,4 +46,6 @@ class CartpolePilcoEnv(MujocoCartpoleEnv):
         reward = -(1.0 - np.exp(-(distance**2) / (2 * COST_WIDTH**2)))
         if self.render_mode == "human":
             self.render()
-        return obs, reward, False, False, {"tip_distance": distance}
+        self.recent_distances = (self.recent_distances + [distance])[-SUCCESS_STEPS:]
+        success = len(self.recent_distances) == SUCCESS_STEPS and max(self.recent_distances) < SUCCESS_DISTANCE
+        return obs, reward, False, False, {"tip_distance": distance, "is_success": success}
