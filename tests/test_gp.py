@@ -136,4 +136,4 @@ def test_moment_gradients_match_finite_differences():
         return out.mean, out.covariance, out.input_output
 
     assert torch.autograd.gradcheck(moments, (mean, root, lengths, beta, inverse))
-    assert torch.autograd.gradcheck(lambda m, r, l, b: moments(m, r, l, b, None), (mean, root, lengths, beta))
+    assert torch.autograd.gradcheck(lambda m, r, ls, b: moments(m, r, ls, b, None), (mean, root, lengths, beta))
