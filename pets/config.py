@@ -62,7 +62,10 @@ class ModelConfig:
     bootstrap: bool = True
     """Train each member on its own resample (with replacement) of the training split."""
     gp_max_points: int = 300
-    """GP (model.type=GP): at most this many transitions, a random subset beyond it."""
+    """GP (model.type=GP): the exact GP up to this many transitions; beyond it, the sparse GP
+    (FITC) with this many inducing inputs, or the exact GP on a random subset (gp_sparse false)."""
+    gp_sparse: bool = True
+    """GP: FITC beyond gp_max_points transitions (the MATLAB reference's choice), else a random subset."""
     gp_iterations: int = 100
     """GP: L-BFGS iterations of the marginal-likelihood fit."""
     normalize_targets: bool = False

@@ -1,6 +1,6 @@
 """Score a trained run: ``python -m pets.evaluate RUN_DIR --episodes N [--video out.mp4]``.
 
-Loads the run's config and its last good checkpoint, runs ``N`` fresh MPC episodes (their
+Loads the run's config and its last good checkpoint, runs ``N`` fresh episodes of its controller (their
 data is not kept), and prints the mean and standard deviation of the return (and the success
 rate on goal tasks). ``--video`` writes the first episode as MP4 (or GIF, by extension).
 """
@@ -34,6 +34,8 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
     parts = build(cfg, task, render=video is not None)  # env, model and agent as training built them
     try:
         parts.model.load_state_dict(state["model"])
+        if "agent" in state:  # e.g. PILCO's policy (an MPC agent's state is its planner's counters)
+            parts.agent.load_state_dict(state["agent"])
         results, recorder = [], FrameRecorder() if parts.record_video else None
         for episode in range(episodes):
             callbacks = [recorder] if recorder and episode == 0 else []

@@ -124,13 +124,20 @@ def test_the_pilco_loop_runs_from_train_py_and_resumes(tmp_path):
 
     config = str(Path(__file__).parents[1] / "configs" / "cartpole_pilco.yaml")
     small = ["trials=1", "trial_length=10", "pilco.iterations=3", "pilco.centres=5", "model.gp_iterations=5",
-             "progress=false", "tensorboard=false", f"run_dir={tmp_path}"]
+             "progress=false", f"run_dir={tmp_path}"]
     assert train.main(["--config", config, *small]) == 0
     (run_dir,) = tmp_path.iterdir()
     rows = [json.loads(line) for line in (run_dir / "trials.jsonl").read_text().splitlines()]
     assert [row["trial"] for row in rows] == [0, 1]
     assert rows[1]["pilco/predicted_cost"] <= rows[1]["pilco/predicted_cost_before"]
     assert rows[1]["model/gp_points"] == 10
+    # The analytic saturating cost on the observed states is the env's own cost (minus its reward).
+    assert abs(rows[1]["pilco/real_cost"] + rows[1]["eval/return"]) < 1e-4
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run_dir)).Reload()
+    assert "pilco/prediction" in events.Tags()["images"]  # predicted mean +- 2 std against the trial
+    assert "pilco/real_cost" in events.Tags()["scalars"]
     assert train.main(["--resume", str(run_dir), "trials=2", "progress=false"]) == 0
     assert len((run_dir / "trials.jsonl").read_text().splitlines()) == 3
 

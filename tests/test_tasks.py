@@ -62,3 +62,23 @@ def test_preprocess_replaces_the_angle_by_sin_and_cos():
     expected = torch.tensor([[np.sin(1.0), np.cos(1.0), 0.5, -0.2, 3.0]], dtype=torch.float32)
     torch.testing.assert_close(cartpole_preprocess(obs), expected)
     assert get_task("cartpole_swingup").obs_preprocess is cartpole_preprocess
+
+
+def test_pilco_cartpole_success_needs_the_tip_near_upright_for_ten_steps():
+    """Kamthe & Deisenroth's rule: within 8 cm for the last 10 steps, reported in info."""
+    import gymnasium as gym
+    import numpy as np
+
+    import pets  # noqa: F401
+
+    env = gym.make("pets/CartpolePilco-v0")
+    env.reset(seed=0)
+    base = env.unwrapped
+    base.set_state(np.array([0.0, np.pi]), np.zeros(2))  # balanced upright, at rest: it stays for 1 s
+    successes = [env.step(np.zeros(1))[4]["is_success"] for _ in range(10)]
+    assert successes == [False] * 9 + [True]
+    base.set_state(np.array([0.0, np.pi - 0.3]), np.zeros(2))  # the tip ~15 cm off: the window fails
+    assert not env.step(np.zeros(1))[4]["is_success"]
+    env.reset(seed=1)  # a new episode starts an empty window
+    assert not env.step(np.zeros(1))[4]["is_success"]
+    env.close()

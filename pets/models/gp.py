@@ -46,6 +46,19 @@ def se_kernel(a: Tensor, b: Tensor, params: GPParameters) -> Tensor:
     return torch.exp(2 * params.log_signal_std)[:, None, None] * torch.exp(-0.5 * squared)
 
 
+def robust_cholesky(matrix: Tensor, max_tries: int = 6) -> tuple[Tensor, float]:
+    """Cholesky factors of ``[..., n, n]`` positive-definite matrices; where one fails, all are
+    retried with a jitter on the diagonal that grows tenfold from 1e-8 of the mean diagonal.
+    Returns the factors and the jitter used (0 if none was needed); raises after ``max_tries``."""
+    eye, jitter = torch.eye(matrix.shape[-1], dtype=matrix.dtype), 0.0
+    for attempt in range(max_tries):
+        cholesky, info = torch.linalg.cholesky_ex(matrix + jitter * eye)
+        if not info.any():
+            return cholesky, jitter
+        jitter = 1e-8 * matrix.diagonal(dim1=-2, dim2=-1).mean().item() * 10**attempt
+    raise torch.linalg.LinAlgError(f"the GP's kernel matrix is not positive definite even with jitter {jitter:.2e}")
+
+
 class ExactGP:
     """The posterior of independent GPs (one per output) given inputs ``X [n, D]`` and targets
     ``Y [n, E]``: ``beta_a = (K_a + n_a^2 I)^-1 y_a`` and the inverse kept for variances. A
@@ -56,16 +69,7 @@ class ExactGP:
         self.params = GPParameters(*(p.double() for p in params))
         n = len(self.inputs)
         noise = torch.exp(2 * self.params.log_noise_std)[:, None, None] * torch.eye(n, dtype=torch.float64)
-        gram = se_kernel(self.inputs, self.inputs, self.params) + noise
-        self.jitter = 0.0
-        for attempt in range(max_tries):
-            cholesky, info = torch.linalg.cholesky_ex(gram + self.jitter * torch.eye(n, dtype=torch.float64))
-            if not info.any():
-                break
-            self.jitter = 1e-8 * gram.diagonal(dim1=-2, dim2=-1).mean().item() * 10**attempt
-        else:
-            raise torch.linalg.LinAlgError(f"the GP's kernel matrix is not positive definite even with jitter "
-                                           f"{self.jitter:.2e}")
+        cholesky, self.jitter = robust_cholesky(se_kernel(self.inputs, self.inputs, self.params) + noise, max_tries)
         self.cholesky = cholesky  # [E, n, n]
         self.inverse = torch.cholesky_inverse(cholesky)  # (K + n^2 I)^-1, [E, n, n]
         self.beta = torch.cholesky_solve(self.targets.T[..., None], cholesky)[..., 0]  # [E, n]
