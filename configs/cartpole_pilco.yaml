@@ -1,5 +1,6 @@
 # PILCO on the PILCO reference cart-pole (pole 0.5 m, 0.5 kg each, friction 0.1, 0.1 s control
-# period, 4 s trials, +-10 N): GP dynamics, moment matching, an RBF policy with 50 centres
+# period, 4 s trials, +-10 N): GP dynamics, moment matching, an RBF policy with 10 centres
+# on [x, x_dot, theta_dot, sin theta, cos theta] (the reference's settings_cp.m)
 # improved by L-BFGS on the predicted cost after every fit. One random trial first.
 task: cartpole_pilco
 controller: pilco
@@ -12,6 +13,6 @@ model:
   gp_iterations: 100
 pilco:
   policy: rbf
-  centres: 50
+  centres: 10
   iterations: 150
   start_std: 0.1

@@ -140,8 +140,8 @@ class PlannerConfig:
 class PilcoConfig:
     policy: str = "rbf"
     """rbf (PILCO's radial-basis-function network) or linear; squashed into the action bounds."""
-    centres: int = 50
-    """RBF centres."""
+    centres: int = 10
+    """RBF centres (the MATLAB reference's cart-pole: 10)."""
     iterations: int = 150
     """L-BFGS iterations of policy search after every model fit (the MATLAB reference: 150
     line searches); at most three times that many cost evaluations."""

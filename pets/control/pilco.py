@@ -144,15 +144,16 @@ class PILCOAgent:
     def _new_policy(self, start: Gaussian | None) -> torch.nn.Module:
         if self.cfg.policy == "linear":
             return LinearPolicy(self.in_dim, self.u_max, generator=self.generator)
+        ignored = self.angles  # the raw angles: the policy sees their sin and cos (periodic)
         if start is None:
-            return RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator)
+            return RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator, ignored=ignored)
         x = start.mean + torch.randn(self.cfg.centres, len(start.mean), generator=self.generator,
                                      dtype=torch.float64) @ torch.linalg.cholesky(start.cov).T
         angle = x[:, list(self.angles)]
         centres = torch.cat([x, torch.sin(angle), torch.cos(angle)], 1)
         lengths = torch.ones(self.in_dim, dtype=torch.float64)
         lengths[len(start.mean):] = 0.7  # the reference's lengthscales: 1, and 0.7 on sin/cos
-        policy = RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator)
+        policy = RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator, ignored=ignored)
         with torch.no_grad():
             policy.centres.copy_(centres)
             policy.log_lengthscales.copy_(torch.log(lengths).expand_as(policy.log_lengthscales))

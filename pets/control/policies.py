@@ -10,6 +10,8 @@ propagation.
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import Tensor, nn
 
@@ -43,7 +45,7 @@ class RBFPolicy(nn.Module):
     lengthscale per input dimension and output (PILCO's RBF controller, a deterministic GP)."""
 
     def __init__(self, in_dim: int, u_max: Tensor, centres: int = 50, generator: torch.Generator | None = None,
-                 centre_mean: Tensor | None = None, centre_std: Tensor | None = None):
+                 centre_mean: Tensor | None = None, centre_std: Tensor | None = None, ignored: tuple[int, ...] = ()):
         super().__init__()
         u_max = torch.as_tensor(u_max, dtype=torch.float64)
         self.register_buffer("u_max", u_max)
@@ -53,10 +55,18 @@ class RBFPolicy(nn.Module):
                                                                     dtype=torch.float64))
         self.weights = nn.Parameter(0.1 * torch.randn(len(u_max), centres, generator=generator, dtype=torch.float64))
         self.log_lengthscales = nn.Parameter(torch.log(spread).expand(len(u_max), -1).clone())
+        # Inputs the policy does not see (e.g. a raw angle beside its sin and cos, as the MATLAB
+        # reference's policy sees only sin and cos): a fixed lengthscale of 1e4, so the kernel is
+        # flat in them and the moments stay exact.
+        mask = torch.zeros(in_dim, dtype=torch.bool)
+        mask[list(ignored)] = True
+        self.register_buffer("ignored", mask)
 
     def _params(self) -> GPParameters:
         zeros = torch.zeros(len(self.u_max), dtype=torch.float64)
-        return GPParameters(self.log_lengthscales, zeros, zeros - 20.0)  # signal 1; noise unused
+        flat = torch.full_like(self.log_lengthscales, math.log(1e4))
+        lengths = torch.where(self.ignored, flat, self.log_lengthscales)
+        return GPParameters(lengths, zeros, zeros - 20.0)  # signal 1; noise unused
 
     def forward(self, z: Tensor) -> Tensor:
         flat = z.double().reshape(-1, z.shape[-1])
