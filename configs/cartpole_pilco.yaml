@@ -1,7 +1,8 @@
 # PILCO on the PILCO reference cart-pole (pole 0.5 m, 0.5 kg each, friction 0.1, 0.1 s control
 # period, 4 s trials, +-10 N): GP dynamics, moment matching, an RBF policy with 10 centres
 # on [x, x_dot, theta_dot, sin theta, cos theta] (the reference's settings_cp.m)
-# improved by L-BFGS on the predicted cost after every fit. One random trial first.
+# improved by L-BFGS on the predicted cost after every fit (100 iterations, and once more
+# from a fresh policy: the better wins). One random trial first.
 task: cartpole_pilco
 controller: pilco
 trials: 10
@@ -14,5 +15,6 @@ model:
 pilco:
   policy: rbf
   centres: 10
-  iterations: 150
+  iterations: 100
+  restarts: 1
   start_std: 0.1

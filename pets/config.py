@@ -148,7 +148,8 @@ class PilcoConfig:
     restarts: int = 0
     """Extra policy searches from fresh policies after every fit; the best predicted cost wins."""
     start_std: float = 0.1
-    """Std of the start-state distribution around the trials' mean first observation."""
+    """Std of the start-state distribution around the trials' mean first observation, for tasks
+    that declare no start distribution of their own."""
 
 
 @dataclass(frozen=True)

@@ -48,6 +48,9 @@ class Task:
     saturating_cost: tuple[Tensor, Tensor] | None = None
     """PILCO's cost ``1 - exp(-(z - t)^T W (z - t) / 2)`` as ``(t, W)`` over the state augmented
     by sin, cos of ``angles`` (``[obs, sin, cos]``); None: the task has no analytic cost."""
+    start_distribution: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    """The env's start state as (mean, std) per observation entry, where it is known (PILCO's
+    policy search starts from it); None: estimated from the trials' first observations."""
     static_obs: tuple[int, ...] = ()
     """Observation entries constant within an episode (a goal): not predicted, kept as they are."""
     wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
@@ -209,6 +212,41 @@ def _tip_cost(pole_length: float, width: float) -> tuple[Tensor, Tensor]:
     return target, C.T @ C / width**2
 
 
+# --- gymnasium's Pendulum-v1, as a state with an angle --------------------------------------
+PENDULUM_LENGTH, PENDULUM_COST_WIDTH, PENDULUM_MAX_TORQUE = 1.0, 0.5, 2.0  # m, m, N m (Pendulum-v1's l, max_torque)
+
+
+class PendulumAngleObservation(gym.ObservationWrapper):
+    """Pendulum-v1's observation ``[cos, sin, theta_dot]`` -> ``[theta, theta_dot]`` with theta the
+    env's own angle (0 upright), which it integrates without wrapping: a model of the state then
+    sees no 2 pi jumps, and sin/cos of it are what the GP and the policy take."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(2,), dtype=np.float64)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        return np.asarray(self.env.unwrapped.state, dtype=np.float64).copy()
+
+
+def pendulum_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """Pendulum-v1's reward on ``obs [N, 2]`` (the state acted in) and the clipped torque:
+    ``-(wrap(theta)^2 + 0.1 theta_dot^2 + 0.001 u^2)``."""
+    theta, theta_dot = obs[..., 0], obs[..., 1]
+    wrapped = torch.remainder(theta + torch.pi, 2 * torch.pi) - torch.pi
+    torque = action[..., 0].clamp(-PENDULUM_MAX_TORQUE, PENDULUM_MAX_TORQUE)
+    return -(wrapped**2 + 0.1 * theta_dot**2 + 0.001 * torque**2)
+
+
+def _pendulum_tip_cost() -> tuple[Tensor, Tensor]:
+    """(t, W) on ``z = [theta, theta_dot, sin theta, cos theta]``: the tip ``l (sin, cos)`` scored
+    against the top ``(0, l)`` with width 0.5 m."""
+    C = torch.zeros(2, 4, dtype=torch.float64)
+    C[0, 2], C[1, 3] = PENDULUM_LENGTH, PENDULUM_LENGTH
+    target = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64)
+    return target, C.T @ C / PENDULUM_COST_WIDTH**2
+
+
 TASKS: dict[str, Task] = {
     "cartpole_swingup": Task(
         name="cartpole_swingup",
@@ -218,6 +256,17 @@ TASKS: dict[str, Task] = {
         angles=(1,),
         saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
     ),
+    # The same swing-up at PILCO's control period of 0.1 s (5 physics steps of 0.02 s, not 2).
+    "cartpole_swingup_10hz": Task(
+        name="cartpole_swingup_10hz",
+        env_id=CARTPOLE_SWINGUP_ID,
+        env_kwargs={"frame_skip": 5},
+        reward_fn=swingup_reward,
+        obs_preprocess=cartpole_preprocess,
+        angles=(1,),
+        saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
+        start_distribution=((0.0,) * 4, (0.1,) * 4),
+    ),
     "cartpole_pilco": Task(
         name="cartpole_pilco",
         env_id=CARTPOLE_PILCO_ID,
@@ -225,6 +274,18 @@ TASKS: dict[str, Task] = {
         obs_preprocess=cartpole_preprocess,
         angles=(1,),
         saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
+        start_distribution=((0.0,) * 4, (0.1,) * 4),
+    ),
+    # Pendulum-v1 starts anywhere: theta ~ U(-pi, pi), theta_dot ~ U(-1, 1) (these are their stds).
+    "pendulum": Task(
+        name="pendulum",
+        env_id="Pendulum-v1",
+        reward_fn=pendulum_reward,
+        obs_preprocess=lambda obs: torch.cat([torch.sin(obs[..., :1]), torch.cos(obs[..., :1]), obs[..., 1:]], -1),
+        angles=(0,),
+        saturating_cost=_pendulum_tip_cost(),
+        start_distribution=((0.0, 0.0), (float(np.pi / np.sqrt(3)), float(1 / np.sqrt(3)))),
+        wrappers=(PendulumAngleObservation,),
     ),
     "halfcheetah": Task(
         name="halfcheetah", env_id="HalfCheetah-v5", reward_fn=halfcheetah_reward,

@@ -82,3 +82,37 @@ def test_pilco_cartpole_success_needs_the_tip_near_upright_for_ten_steps():
     env.reset(seed=1)  # a new episode starts an empty window
     assert not env.step(np.zeros(1))[4]["is_success"]
     env.close()
+
+
+def test_pendulum_reward_and_saturating_cost_agree_with_the_env():
+    """Pendulum-v1 as [theta, theta_dot]: the batched reward equals the env's; theta is continuous
+    (no 2 pi jumps) while the pendulum turns over; the analytic cost on a point is the tip's."""
+    from pets.models.moments import expected_saturating_cost
+
+    task = get_task("pendulum")
+    env = task.make_env()
+    obs, _ = env.reset(seed=0)
+    rows = []
+    for _ in range(200):
+        action = np.array([2.0])  # keep pushing: it turns over several times
+        next_obs, reward, *_ = env.step(action)
+        rows.append((obs, action, next_obs, reward))
+        obs = next_obs
+    obs, action, next_obs, reward = (torch.as_tensor(np.array(c), dtype=torch.float64) for c in zip(*rows))
+    torch.testing.assert_close(task.reward_fn(obs, action, next_obs), reward)
+    assert (next_obs[:, 0] - obs[:, 0]).abs().max() < 1.0 and next_obs[:, 0].abs().max() > 2 * np.pi
+    target, weight = task.saturating_cost
+    theta = torch.tensor(0.7, dtype=torch.float64)
+    z = torch.stack([theta, torch.tensor(0.3, dtype=torch.float64), torch.sin(theta), torch.cos(theta)])
+    tip_sq = (torch.sin(theta) ** 2 + (torch.cos(theta) - 1) ** 2)  # l = 1 m
+    expected = 1 - torch.exp(-tip_sq / (2 * 0.5**2))
+    torch.testing.assert_close(expected_saturating_cost(z, torch.zeros(4, 4, dtype=torch.float64), target, weight),
+                               expected)
+    env.close()
+
+
+def test_the_10hz_swingup_steps_a_tenth_of_a_second():
+    task = get_task("cartpole_swingup_10hz")
+    env = task.make_env()
+    assert abs(env.unwrapped.dt - 0.1) < 1e-12 and abs(get_task("cartpole_swingup").make_env().unwrapped.dt - 0.04) < 1e-12
+    env.close()

@@ -123,8 +123,8 @@ class PILCOAgent:
     """PILCO's controller: a squashed RBF (or linear) policy, improved after every model fit by
     L-BFGS on the predicted long-term cost from the start-state distribution, then run as is.
 
-    The start distribution is ``N(mean of the trials' first observations, start_std^2 I)``. At
-    the first fit the RBF centres are drawn from it (as the MATLAB reference does); each
+    The start distribution is the task's (``Task.start_distribution``) or estimated from the
+    trials' first observations. At the first fit the RBF centres are drawn from it (as the MATLAB reference does); each
     ``restarts`` adds a policy search from a fresh draw, and the best predicted cost wins.
     """
 
@@ -164,6 +164,11 @@ class PILCOAgent:
         pass
 
     def start_distribution(self, data) -> Gaussian:
+        """The task's own start distribution where it declares one, else ``N(mean of the trials'
+        first observations, start_std^2 I)``."""
+        if self.task.start_distribution is not None:
+            mean, std = (torch.tensor(v, dtype=torch.float64) for v in self.task.start_distribution)
+            return Gaussian(mean, torch.diag(std**2))
         starts = torch.as_tensor(data.obs[:: self.horizon], dtype=torch.float64)  # trials of fixed length
         return Gaussian(starts.mean(0), self.cfg.start_std**2 * torch.eye(starts.shape[1], dtype=torch.float64))
 

@@ -41,10 +41,14 @@ class MujocoCartpoleEnv(MujocoEnv):
     frame_skip_steps: int
 
     def __init__(self, render_mode: str | None = None, width: int = 160, height: int = 120,
-                 init_noise: float = 0.1):
+                 init_noise: float = 0.1, frame_skip: int | None = None):
+        """``frame_skip``: physics steps per control step (the class's own by default)."""
         self.init_noise = init_noise
+        if frame_skip is not None:  # the frame rate follows the control period
+            fps = type(self).metadata["render_fps"] * self.frame_skip_steps / frame_skip
+            self.metadata = type(self).metadata | {"render_fps": round(fps)}
         observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
-        super().__init__(str(self.model_path), frame_skip=self.frame_skip_steps, observation_space=observation_space,
+        super().__init__(str(self.model_path), frame_skip=frame_skip or self.frame_skip_steps, observation_space=observation_space,
                          render_mode=render_mode, width=width, height=height, camera_name="side")
 
     def _get_obs(self) -> np.ndarray:
