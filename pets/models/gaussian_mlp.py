@@ -25,8 +25,14 @@ def gaussian_head(out: Tensor, out_dim: int, probabilistic: bool, min_logvar: Te
     if not probabilistic:
         return out, None
     mean, raw_logvar = out.split(out_dim, dim=-1)
+    return mean, soft_bounded_logvar(raw_logvar, min_logvar, max_logvar)
+
+
+def soft_bounded_logvar(raw_logvar: Tensor, min_logvar: Tensor, max_logvar: Tensor) -> Tensor:
+    """``min + softplus((max - softplus(max - raw)) - min)``: smooth, so that a log-variance
+    pressed against a bound still gets a gradient."""
     logvar = max_logvar - F.softplus(max_logvar - raw_logvar)
-    return mean, min_logvar + F.softplus(logvar - min_logvar)
+    return min_logvar + F.softplus(logvar - min_logvar)
 
 
 class EnsembleLinear(nn.Module):
@@ -85,15 +91,21 @@ class GaussianEnsemble(nn.Module):
         """Training loss summed over members: Gaussian NLL (or MSE) per member, plus the bound
         regulariser. x ``[B, N, in]``, target ``[B, N, out]``."""
         mean, logvar = self(x)
-        if logvar is None:
-            return ((mean - target) ** 2).mean(dim=(1, 2)).sum()
-        nll = gaussian_nll(mean, logvar, target).sum()
-        bounds = self.max_logvar.sum() - self.min_logvar.sum()
-        return nll + logvar_bound_coef * bounds
+        return ensemble_loss(mean, logvar, target, self.min_logvar, self.max_logvar, logvar_bound_coef)
 
     def weight_parameters(self) -> list[nn.Parameter]:
         """The matmul weights: what weight decay applies to."""
         return [layer.weight for layer in [*self.hidden, self.head]]
+
+
+def ensemble_loss(mean: Tensor, logvar: Tensor | None, target: Tensor, min_logvar: Tensor, max_logvar: Tensor,
+                  logvar_bound_coef: float) -> Tensor:
+    """Summed over members: the Gaussian NLL (MSE where ``logvar`` is None) of ``target``
+    ``[B, N, out]``, plus ``coef * (sum(max) - sum(min))`` so that learned bounds stay tight."""
+    if logvar is None:
+        return ((mean - target) ** 2).mean(dim=(1, 2)).sum()
+    nll = gaussian_nll(mean, logvar, target).sum()
+    return nll + logvar_bound_coef * (max_logvar.sum() - min_logvar.sum())
 
 
 def gaussian_nll(mean: Tensor, logvar: Tensor, target: Tensor) -> Tensor:

@@ -1,0 +1,246 @@
+"""Variational integrator networks (Saemundsson, Terenin, Hofmann & Deisenroth, AISTATS 2020),
+with forcing and dissipation for control (after Havens & Chowdhary, L4DC 2021).
+
+A VIN does not learn the step ``x -> x_next`` freely: it learns a potential energy ``U(q)``
+(an MLP), a constant mass and, for control, an input map and a damping, and steps them with a
+variational integrator. With the discrete Lagrangian (step ``h`` seconds)
+
+    L_d(q0, q1) = h [ 1/2 ((q1 - q0) / h)^T M ((q1 - q0) / h) - (U(q0) + U(q1)) / 2 ]
+
+the discrete Euler-Lagrange equations ``D2 L_d(q_{k-1}, q_k) + D1 L_d(q_k, q_{k+1}) = 0`` give
+the Newtonian (Stormer-Verlet) form on positions alone:
+
+    q_{k+1} = 2 q_k - q_{k-1} - h^2 M^-1 grad U(q_k).
+
+Forces enter by the discrete Lagrange-d'Alembert principle; with the trapezoidal rule the
+interval ``[k, k+1]`` gets the discrete forces ``F^- = h/2 F_k`` and ``F^+ = h/2 F_{k+1}``, with
+``F = B(q) a - D q_dot`` (the action ``a_k`` is held over the interval, ``D`` is diagonal and
+non-negative). The forced Legendre transforms ``p_k = -D1 L_d - F^-`` and
+``p_{k+1} = D2 L_d + F^+`` give, in velocities ``v = M^-1 p``, the velocity-Verlet form that a
+state-space model needs (observations are ``(q, q_dot)``):
+
+    v_half  = v_k + h/2 M^-1 (-grad U(q_k) + B(q_k) a_k - D v_k)
+    q_{k+1} = q_k + h v_half
+    (I + h/2 M^-1 D) v_{k+1} = v_half + h/2 M^-1 (-grad U(q_{k+1}) + B(q_{k+1}) a_k)
+
+The damping at the step's end is implicit, but linear in ``v_{k+1}`` with a constant matrix:
+one small solve, stable for any damping. Without forces this is exactly the Newtonian form (it
+produces the same positions) and is symplectic: it conserves a modified energy close to the true
+one for exponentially long times instead of drifting.
+
+Angles (SO(2)): the potential sees ``sin`` and ``cos`` of an angle, so it is periodic, and the
+state keeps the angle itself. "Stays on the circle" is meant as: adding ``h v_half`` to an
+angle is the same as rotating its embedding ``(cos, sin)`` by that angle, which keeps the
+embedding unit-norm exactly (``so2_verlet_step`` runs that form; the tests compare the two).
+
+Every network is an ensemble with weights ``[members, in, out]`` (``GaussianEnsemble``); tensors
+are ``[members, N, ...]``. Gradients of ``U`` come from autograd, with a graph (so that they
+train) only where gradients are being recorded.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import torch
+from torch import Tensor, nn
+from torch.nn import functional as F
+
+from pets.models.gaussian_mlp import GaussianEnsemble
+
+GradientFn = Callable[[Tensor], Tensor]
+"""q ``[..., dof]`` -> a generalised force or potential gradient ``[..., dof]``."""
+
+
+# --- the integrators (pure) -------------------------------------------------------------------
+def apply_symmetric(matrix: Tensor, force: Tensor) -> Tensor:
+    """``matrix [..., dof, dof]`` (symmetric) times each row of ``force [..., N, dof]``."""
+    return force @ matrix
+
+
+def newtonian_step(q: Tensor, q_prev: Tensor, grad_potential_q: Tensor, inverse_mass: Tensor, h: float) -> Tensor:
+    """``q_{k+1} = 2 q_k - q_{k-1} - h^2 M^-1 grad U(q_k)``; all ``[..., N, dof]``, ``M^-1 [..., dof, dof]``."""
+    return 2 * q - q_prev - h**2 * apply_symmetric(inverse_mass, grad_potential_q)
+
+
+def verlet_step(q: Tensor, v: Tensor, h: float, grad_potential: GradientFn, inverse_mass: Tensor,
+                applied_force: GradientFn | None = None, damping: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """One forced, damped velocity-Verlet step (the module docstring derives it).
+
+    q, v ``[..., N, dof]`` (m or rad, per second); ``inverse_mass [..., dof, dof]`` symmetric
+    positive definite; ``applied_force(q)`` the generalised force of the held action
+    (``B(q) a``); ``damping [..., 1, dof]`` the non-negative diagonal of ``D``.
+    """
+    def force(position: Tensor) -> Tensor:
+        total = -grad_potential(position)
+        return total if applied_force is None else total + applied_force(position)
+
+    start = force(q) if damping is None else force(q) - damping * v
+    v_half = v + 0.5 * h * apply_symmetric(inverse_mass, start)
+    q_next = q + h * v_half
+    v_next = v_half + 0.5 * h * apply_symmetric(inverse_mass, force(q_next))
+    if damping is not None:
+        # (I + h/2 M^-1 D): scaling column j of M^-1 by D_j is M^-1 D.
+        eye = torch.eye(q.shape[-1], dtype=q.dtype, device=q.device)
+        system = eye + 0.5 * h * inverse_mass * damping
+        v_next = torch.linalg.solve(system, v_next.transpose(-1, -2)).transpose(-1, -2)
+    return q_next, v_next
+
+
+def rotate(embedding: Tensor, angle: Tensor) -> Tensor:
+    """Rotate ``(cos, sin)`` embeddings ``[..., 2]`` by ``angle [...]`` radians."""
+    c, s = embedding[..., 0], embedding[..., 1]
+    ca, sa = torch.cos(angle), torch.sin(angle)
+    return torch.stack([c * ca - s * sa, s * ca + c * sa], dim=-1)
+
+
+def so2_verlet_step(embedding: Tensor, v: Tensor, h: float, potential_gradient: GradientFn,
+                    inverse_inertia: float | Tensor) -> tuple[Tensor, Tensor]:
+    """Velocity Verlet on the circle: one rotational degree of freedom as a unit vector.
+
+    embedding ``[..., 2]`` = ``(cos theta, sin theta)``, v ``[...]`` rad/s;
+    ``potential_gradient(e)`` the Euclidean gradient of ``U`` at ``e`` ``[..., 2]``. The torque is
+    ``-dU/dtheta = -grad U . (-sin, cos)`` (the circle's tangent) and the drift is a rotation.
+    """
+    def torque(e: Tensor) -> Tensor:
+        tangent = torch.stack([-e[..., 1], e[..., 0]], dim=-1)
+        return -(potential_gradient(e) * tangent).sum(-1)
+
+    v_half = v + 0.5 * h * inverse_inertia * torque(embedding)
+    embedding_next = rotate(embedding, h * v_half)
+    return embedding_next, v_half + 0.5 * h * inverse_inertia * torque(embedding_next)
+
+
+# --- the learned parts ------------------------------------------------------------------------
+def position_features(q: Tensor, angles: tuple[int, ...], standardise: Callable[[Tensor], Tensor] | None = None
+                      ) -> Tensor:
+    """q ``[..., dof]`` -> ``[standardised non-angle positions, sin, cos of the angles]``: a
+    potential on these features is periodic in every angle."""
+    others = [i for i in range(q.shape[-1]) if i not in angles]
+    linear = q[..., others]
+    if standardise is not None:
+        linear = standardise(linear)
+    angle = q[..., list(angles)]
+    return torch.cat([linear, torch.sin(angle), torch.cos(angle)], dim=-1)
+
+
+class Potential(nn.Module):
+    """A learned potential energy ``U(q)`` per member: an MLP on ``position_features(q)``.
+
+    ``standardise`` maps the non-angle positions to unit scale for the MLP (the model passes its
+    fitted normaliser); the activation must be smooth, as training differentiates ``grad U``.
+    """
+
+    def __init__(self, members: int, dof: int, angles: tuple[int, ...] = (), hidden_size: int = 64,
+                 num_layers: int = 2, activation: str = "tanh",
+                 standardise: Callable[[Tensor], Tensor] | None = None):
+        super().__init__()
+        if activation == "relu":
+            raise ValueError("a VIN's potential needs a smooth activation (its gradient is trained), not relu")
+        self.angles, self.standardise = tuple(angles), standardise
+        features = dof + len(self.angles)
+        self.network = GaussianEnsemble(members, features, 1, hidden_size, num_layers, activation,
+                                        probabilistic=False, learn_logvar_bounds=False)
+
+    def forward(self, q: Tensor, members: Tensor | None = None) -> Tensor:
+        """q ``[B, N, dof]`` -> U ``[B, N]``."""
+        return self.network(position_features(q, self.angles, self.standardise), members)[0][..., 0]
+
+    def gradient(self, q: Tensor, members: Tensor | None = None) -> Tensor:
+        """grad U ``[B, N, dof]`` by autograd; differentiable itself only while grad is enabled."""
+        train = torch.is_grad_enabled()
+        with torch.enable_grad():
+            if not q.requires_grad:
+                q = q.detach().requires_grad_(True)
+            (gradient,) = torch.autograd.grad(self(q, members).sum(), q, create_graph=train)
+        return gradient if train else gradient.detach()
+
+
+class InverseMass(nn.Module):
+    """A constant ``M^-1 = L L^T`` per member, ``L`` lower triangular with a softplus diagonal:
+    symmetric positive definite for any parameters. Starts at the identity."""
+
+    def __init__(self, members: int, dof: int):
+        super().__init__()
+        self.raw = nn.Parameter(torch.zeros(members, dof, dof))
+        with torch.no_grad():
+            self.raw.diagonal(dim1=-2, dim2=-1).fill_(math.log(math.e - 1))  # softplus^-1(1)
+
+    def forward(self, members: Tensor | None = None) -> Tensor:
+        """``[B, dof, dof]``."""
+        raw = self.raw if members is None else self.raw[members]
+        factor = torch.tril(raw, -1) + torch.diag_embed(F.softplus(raw.diagonal(dim1=-2, dim2=-1)))
+        return factor @ factor.transpose(-1, -2)
+
+
+class InputMap(nn.Module):
+    """Generalised forces of an action: ``B a`` with a learned constant ``B`` ``[members, act, dof]``,
+    or, if ``state_dependent``, ``B(q) a`` with ``B(q)`` an MLP on ``position_features(q)``."""
+
+    def __init__(self, members: int, dof: int, act_dim: int, angles: tuple[int, ...] = (),
+                 state_dependent: bool = False, hidden_size: int = 64, num_layers: int = 2,
+                 activation: str = "tanh", standardise: Callable[[Tensor], Tensor] | None = None):
+        super().__init__()
+        self.dof, self.act_dim, self.angles, self.standardise = dof, act_dim, tuple(angles), standardise
+        self.constant = nn.Parameter(torch.zeros(members, act_dim, dof))
+        self.network = GaussianEnsemble(members, dof + len(self.angles), act_dim * dof, hidden_size, num_layers,
+                                        activation, probabilistic=False,
+                                        learn_logvar_bounds=False) if state_dependent else None
+
+    def forward(self, q: Tensor, action: Tensor, members: Tensor | None = None) -> Tensor:
+        """q ``[B, N, dof]``, action ``[B, N, act]`` -> force ``[B, N, dof]``."""
+        constant = self.constant if members is None else self.constant[members]
+        force = action @ constant
+        if self.network is not None:
+            matrix = self.network(position_features(q, self.angles, self.standardise), members)[0]
+            force = force + (action.unsqueeze(-2) @ matrix.unflatten(-1, (self.act_dim, self.dof))).squeeze(-2)
+        return force
+
+
+class NewtonianVIN(nn.Module):
+    """The Newtonian VIN: ``(q_{k-1}, q_k) -> q_{k+1}`` with a learned potential and mass."""
+
+    def __init__(self, members: int, dof: int, h: float, angles: tuple[int, ...] = (), hidden_size: int = 64,
+                 num_layers: int = 2, activation: str = "tanh"):
+        super().__init__()
+        self.h = h
+        self.potential = Potential(members, dof, angles, hidden_size, num_layers, activation)
+        self.inverse_mass = InverseMass(members, dof)
+
+    def forward(self, q_prev: Tensor, q: Tensor) -> Tensor:
+        """``[B, N, dof]`` each -> ``q_next [B, N, dof]``."""
+        return newtonian_step(q, q_prev, self.potential.gradient(q), self.inverse_mass(), self.h)
+
+
+class VerletVIN(nn.Module):
+    """The velocity-Verlet VIN on ``(q, q_dot)``, optionally forced (``act_dim > 0``) and damped."""
+
+    def __init__(self, members: int, dof: int, h: float, act_dim: int = 0, angles: tuple[int, ...] = (),
+                 damped: bool = False, state_dependent_input: bool = False, hidden_size: int = 64,
+                 num_layers: int = 2, activation: str = "tanh",
+                 standardise: Callable[[Tensor], Tensor] | None = None):
+        super().__init__()
+        self.h = h
+        self.potential = Potential(members, dof, angles, hidden_size, num_layers, activation, standardise)
+        self.inverse_mass = InverseMass(members, dof)
+        self.input_map = InputMap(members, dof, act_dim, angles, state_dependent_input, hidden_size, num_layers,
+                                  activation, standardise) if act_dim else None
+        # softplus(-3) = 0.05: a little damping to start, free to go to zero.
+        self.raw_damping = nn.Parameter(torch.full((members, 1, dof), -3.0)) if damped else None
+
+    def damping(self, members: Tensor | None = None) -> Tensor | None:
+        """The diagonal of ``D`` ``[B, 1, dof]`` (non-negative), or None if undamped."""
+        if self.raw_damping is None:
+            return None
+        return F.softplus(self.raw_damping if members is None else self.raw_damping[members])
+
+    def forward(self, q: Tensor, v: Tensor, action: Tensor | None = None, members: Tensor | None = None
+                ) -> tuple[Tensor, Tensor]:
+        """q, v ``[B, N, dof]``, action ``[B, N, act]`` -> ``q_next, v_next [B, N, dof]``."""
+        applied = None
+        if self.input_map is not None and action is not None:
+            def applied(position: Tensor) -> Tensor:
+                return self.input_map(position, action, members)
+        return verlet_step(q, v, self.h, lambda position: self.potential.gradient(position, members),
+                           self.inverse_mass(members), applied, self.damping(members))
