@@ -48,6 +48,12 @@ class Task:
     saturating_cost: tuple[Tensor, Tensor] | None = None
     """PILCO's cost ``1 - exp(-(z - t)^T W (z - t) / 2)`` as ``(t, W)`` over the state augmented
     by sin, cos of ``angles`` (``[obs, sin, cos]``); None: the task has no analytic cost."""
+    positions: tuple[int, ...] = ()
+    """Observation entries that are generalised positions ``q`` (m or rad), for models with
+    mechanical structure (``pets.models.vin``); empty: the task declares none."""
+    velocities: tuple[int, ...] = ()
+    """The entries of their time derivatives ``q_dot``, in the order of ``positions``. Which
+    positions are angles comes from ``angles``."""
     static_obs: tuple[int, ...] = ()
     """Observation entries constant within an episode (a goal): not predicted, kept as they are."""
     wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
@@ -216,6 +222,8 @@ TASKS: dict[str, Task] = {
         reward_fn=swingup_reward,
         obs_preprocess=cartpole_preprocess,
         angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
         saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
     ),
     "cartpole_pilco": Task(
@@ -224,6 +232,8 @@ TASKS: dict[str, Task] = {
         reward_fn=pilco_cartpole_reward,
         obs_preprocess=cartpole_preprocess,
         angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
         saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
     ),
     "halfcheetah": Task(
