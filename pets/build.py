@@ -120,7 +120,9 @@ def _build_on(cfg: Config, task: Task, env: gym.Env, device: torch.device, recor
     in_dim = task.obs_preprocess(torch.zeros(1, obs_dim)).shape[-1] + act_dim
     check_memory(cfg, obs_dim, act_dim, in_dim, obs_dim + 2, capacity, device)
     buffer = ReplayBuffer(obs_dim, act_dim, capacity=capacity)
-    model = MODELS[cfg.model.type](obs_dim, act_dim, cfg.model, task, cfg.seed).to(device)
+    # The control period (seconds) for models that integrate over it; MuJoCo envs give it as dt.
+    dt = getattr(env.unwrapped, "dt", None)
+    model = MODELS[cfg.model.type](obs_dim, act_dim, cfg.model, task, cfg.seed, dt).to(device)
     # Independent, reproducible streams for each consumer of randomness.
     fit_rng = np.random.default_rng([cfg.seed, 1])
     random_agent = RandomAgent(space.low, space.high, np.random.default_rng([cfg.seed, 2]))

@@ -36,7 +36,8 @@ class ConfigError(ValueError):
 class ModelConfig:
     type: str = "PE"
     """PE: probabilistic ensemble, P: one probabilistic net, DE: deterministic ensemble,
-    D: one deterministic net."""
+    D: one deterministic net, GP: Gaussian processes (PILCO), VIN_PE / VIN_P: an ensemble of /
+    one variational integrator network (tasks that declare positions and velocities)."""
     ensemble_size: int = 5
     """Members for the ensemble types (PE, DE); P and D always have one."""
     num_elites: int | None = None
@@ -71,11 +72,11 @@ class ModelConfig:
 
     @property
     def members(self) -> int:
-        return self.ensemble_size if self.type in ("PE", "DE") else 1
+        return self.ensemble_size if self.type in ("PE", "DE", "VIN_PE") else 1
 
     @property
     def probabilistic(self) -> bool:
-        return self.type in ("PE", "P", "GP")
+        return self.type in ("PE", "P", "GP", "VIN_PE", "VIN_P")
 
     @property
     def elites(self) -> int:
