@@ -1,0 +1,287 @@
+"""Variational integrator networks: the integrators' invariants on hand-made systems, the
+learned parts' structure, and the VIN model behind the seam."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from pets.config import ModelConfig, load_config
+from pets.models import MODELS
+from pets.models.base import Transitions
+from pets.models.vin import InverseMass, Potential, VerletVIN, newtonian_step, rotate, so2_verlet_step, verlet_step
+from pets.planning.propagation import rollout_returns
+from pets.tasks import Task, UnsupportedTaskError
+
+H, OMEGA = 0.1, 2.0  # step (s) and natural frequency (rad/s) of the hand-made systems
+STEPS = 10_000
+
+
+def harmonic_gradient(q):
+    return OMEGA**2 * q
+
+
+def pendulum_gradient(q):
+    return OMEGA**2 * torch.sin(q)
+
+
+def pendulum_energy(q, v):
+    return 0.5 * v**2 + OMEGA**2 * (1 - torch.cos(q))
+
+
+def euler_energies(q, v, gradient, energy):
+    energies = []
+    for _ in range(STEPS):
+        q, v = q + H * v, v - H * gradient(q)
+        energies.append(energy(q, v))
+    return torch.stack(energies)
+
+
+def test_newtonian_step_conserves_the_harmonic_oscillators_discrete_energy_where_euler_drifts():
+    # q_{k+1} = (2 - h^2 w^2) q_k - q_{k-1} keeps ((q_k - q_{k-1}) / h)^2 / 2 + w^2 q_k q_{k-1} / 2
+    # exactly (the invariant of a two-term linear recurrence): no drift, only rounding.
+    def discrete_energy(q, q_prev):
+        return 0.5 * ((q - q_prev) / H) ** 2 + 0.5 * OMEGA**2 * q * q_prev
+
+    q_start = torch.tensor([[1.0], [0.2]], dtype=torch.float64)
+    q_prev, q = q_start, torch.tensor([[0.98], [0.5]], dtype=torch.float64)
+    v_start = (q - q_prev) / H
+    start = discrete_energy(q, q_prev)
+    errors = []
+    for _ in range(STEPS):
+        q, q_prev = newtonian_step(q, q_prev, harmonic_gradient(q), torch.eye(1, dtype=torch.float64), H), q
+        errors.append(((discrete_energy(q, q_prev) - start) / start).abs().max())
+    assert max(errors) < 1e-11
+    euler = euler_energies(q_start, v_start, harmonic_gradient, lambda q, v: 0.5 * v**2 + 0.5 * OMEGA**2 * q**2)
+    assert (euler[-1] > 100 * euler[0]).all()  # Euler gains a factor 1 + h^2 w^2 every step
+
+
+def test_verlet_conserves_the_harmonic_modified_energy_exactly():
+    # Kick-drift-kick Verlet keeps v^2 / 2 + w^2 q^2 (1 - h^2 w^2 / 4) / 2 exactly.
+    def modified(q, v):
+        return 0.5 * v**2 + 0.5 * OMEGA**2 * q**2 * (1 - H**2 * OMEGA**2 / 4)
+
+    def true(q, v):
+        return 0.5 * v**2 + 0.5 * OMEGA**2 * q**2
+
+    q = torch.tensor([[1.0], [-0.3]], dtype=torch.float64)
+    v = torch.tensor([[0.0], [2.0]], dtype=torch.float64)
+    start, true_start, worst, true_worst = modified(q, v), true(q, v), 0.0, 0.0
+    for _ in range(STEPS):
+        q, v = verlet_step(q, v, H, harmonic_gradient, torch.eye(1, dtype=torch.float64))
+        worst = max(worst, ((modified(q, v) - start) / start).abs().max().item())
+        true_worst = max(true_worst, ((true(q, v) - true_start) / true_start).abs().max().item())
+    assert worst < 1e-11
+    # ...and not the true energy: its error oscillates at O(h^2 w^2 / 4), which the check above would see.
+    assert 1e-3 < true_worst < H**2 * OMEGA**2 / 2
+
+
+def test_verlet_pendulum_energy_error_is_bounded_without_drift_and_matches_newtonian_positions():
+    q0, v0 = torch.tensor([[1.5]], dtype=torch.float64), torch.tensor([[0.0]], dtype=torch.float64)
+    q, v = q0, v0
+    energies, positions = [], []
+    for _ in range(STEPS):
+        q, v = verlet_step(q, v, H, pendulum_gradient, torch.eye(1, dtype=torch.float64))
+        energies.append(pendulum_energy(q, v))
+        positions.append(q)
+    start = pendulum_energy(q0, v0)
+    error = ((torch.stack(energies) - start) / start).abs().flatten()
+    # Bounded at O(h^2 w^2), and no drift: the first and the last thousand steps look alike.
+    assert error.max() < 0.01
+    assert error[-1000:].max() < 1.01 * error[:1000].max()
+    assert abs(error[-5000:].mean() - error[:5000].mean()) < 0.02 * error[:5000].mean()
+    euler = euler_energies(q0, v0, pendulum_gradient, pendulum_energy)
+    assert ((euler[-1] - start) / start).abs() > 0.5  # Euler drifts far
+    # Without forces the velocity form runs the same positions as the Newtonian form.
+    q_prev, q = positions[0], positions[1]
+    for k in range(2, 200):
+        q, q_prev = newtonian_step(q, q_prev, pendulum_gradient(q), torch.eye(1, dtype=torch.float64), H), q
+        torch.testing.assert_close(q, positions[k], rtol=0, atol=1e-12)
+
+
+def test_so2_step_stays_on_the_circle_and_matches_the_angle_form():
+    # U = -w^2 cos(theta) = -w^2 e_0 on the embedding: the Euclidean gradient is (-w^2, 0).
+    def gradient(e):
+        return torch.stack([torch.full_like(e[..., 0], -OMEGA**2), torch.zeros_like(e[..., 1])], dim=-1)
+
+    theta = torch.tensor([0.3, 2.5, -3.0], dtype=torch.float64)
+    embedding = torch.stack([torch.cos(theta), torch.sin(theta)], -1)
+    v = torch.tensor([0.0, 1.0, -4.0], dtype=torch.float64)
+    q, w = theta.view(3, 1), v.view(3, 1)
+    for _ in range(STEPS):
+        embedding, v = so2_verlet_step(embedding, v, H, gradient, 1.0)
+        q, w = verlet_step(q, w, H, pendulum_gradient, torch.eye(1, dtype=torch.float64))
+    torch.testing.assert_close(embedding.norm(dim=-1), torch.ones(3, dtype=torch.float64), rtol=0, atol=1e-12)
+    torch.testing.assert_close(embedding, torch.cat([torch.cos(q), torch.sin(q)], -1), rtol=0, atol=1e-8)
+    torch.testing.assert_close(v, w.flatten(), rtol=0, atol=1e-8)
+    torch.testing.assert_close(rotate(embedding, torch.full((3,), 2 * math.pi, dtype=torch.float64)), embedding)
+
+
+def test_potential_is_periodic_in_angles_and_its_gradient_matches_finite_differences():
+    torch.manual_seed(0)
+    potential = Potential(2, 2, angles=(1,), hidden_size=16).double()
+    q = torch.randn(2, 5, 2, dtype=torch.float64)
+    shifted = q + torch.tensor([0.0, 2 * math.pi], dtype=torch.float64)
+    torch.testing.assert_close(potential(shifted), potential(q))
+    assert not torch.allclose(potential(q + torch.tensor([0.5, 0.0], dtype=torch.float64)), potential(q))
+    gradient = potential.gradient(q)
+    eps = 1e-6
+    for j in range(2):
+        step = torch.zeros(2, dtype=torch.float64)
+        step[j] = eps
+        numeric = (potential(q + step) - potential(q - step)) / (2 * eps)
+        torch.testing.assert_close(gradient[..., j], numeric, rtol=1e-6, atol=1e-8)
+
+
+def test_inverse_mass_is_symmetric_positive_definite_and_starts_at_identity():
+    mass = InverseMass(3, 2)
+    torch.testing.assert_close(mass(), torch.eye(2).expand(3, 2, 2))
+    with torch.no_grad():
+        mass.raw.copy_(torch.randn(3, 2, 2, generator=torch.Generator().manual_seed(1)) * 3)
+    matrix = mass()
+    torch.testing.assert_close(matrix, matrix.transpose(-1, -2))
+    assert (torch.linalg.eigvalsh(matrix) > 0).all()
+
+
+def test_a_positive_force_accelerates_in_the_positive_direction_by_constant_acceleration_kinematics():
+    inverse_mass = torch.tensor([[2.0, 0.5], [0.5, 1.0]], dtype=torch.float64)
+    force = torch.tensor([3.0, -1.0], dtype=torch.float64)
+    q, v = torch.tensor([[0.1, 0.2]], dtype=torch.float64), torch.tensor([[0.5, -0.5]], dtype=torch.float64)
+    q1, v1 = verlet_step(q, v, H, torch.zeros_like, inverse_mass, applied_force=lambda position: force)
+    acceleration = inverse_mass @ force
+    torch.testing.assert_close(v1, v + H * acceleration)
+    torch.testing.assert_close(q1, q + H * v + 0.5 * H**2 * acceleration)
+    # Through the module: a positive action on a positive constant input map pushes positively.
+    vin = VerletVIN(1, 1, H, act_dim=1)
+    with torch.no_grad():
+        vin.input_map.constant.fill_(2.0)
+        for layer in vin.potential.network.hidden:
+            layer.weight.zero_()
+        vin.potential.network.head.weight.zero_()  # flat potential
+    zero = torch.zeros(1, 1, 1)
+    q_push, v_push = vin(zero, zero, torch.ones(1, 1, 1))
+    q_pull, v_pull = vin(zero, zero, -torch.ones(1, 1, 1))
+    assert q_push.item() > 0 and v_push.item() > 0 and q_pull.item() < 0 and v_pull.item() < 0
+    torch.testing.assert_close(v_push, torch.full_like(v_push, H * 2.0))
+
+
+@pytest.mark.parametrize("damping", [1e-3, 0.3, 10.0])
+def test_damping_removes_the_modified_energy_monotonically(damping):
+    def modified(q, v):
+        return 0.5 * v**2 + 0.5 * OMEGA**2 * q**2 * (1 - H**2 * OMEGA**2 / 4)
+
+    q = torch.tensor([[1.0], [0.0], [-0.4]], dtype=torch.float64)
+    v = torch.tensor([[0.0], [1.0], [3.0]], dtype=torch.float64)
+    d = torch.full((1, 1), damping, dtype=torch.float64)
+    energy = modified(q, v)
+    for step in range(500):
+        q_next, v_next = verlet_step(q, v, H, harmonic_gradient, torch.eye(1, dtype=torch.float64), damping=d)
+        if step == 0:  # the implicit end-of-step damping, solved by hand for one degree of freedom
+            v_half = v + 0.5 * H * (-harmonic_gradient(q) - damping * v)
+            expected = (v_half - 0.5 * H * harmonic_gradient(q + H * v_half)) / (1 + 0.5 * H * damping)
+            torch.testing.assert_close(v_next, expected)
+        q, v = q_next, v_next
+        new_energy = modified(q, v)
+        assert (new_energy < energy).all()
+        energy = new_energy
+
+
+# --- the model behind the seam -----------------------------------------------------------------
+PENDULUM_DT = 0.05
+
+
+def damped_pendulum_data(n: int, seed: int) -> Transitions:
+    """theta'' = -w^2 sin theta - 0.2 theta' + 2 a, RK4 with 20 substeps per control period."""
+    rng = np.random.default_rng(seed)
+
+    def rate(state, action):
+        theta, omega = state[:, 0], state[:, 1]
+        return np.stack([omega, -OMEGA**2 * np.sin(theta) - 0.2 * omega + 2.0 * action[:, 0]], 1)
+
+    obs = np.column_stack([rng.uniform(-math.pi, math.pi, n), rng.uniform(-3, 3, n)])
+    action = rng.uniform(-1, 1, (n, 1))
+    state, dt = obs.copy(), PENDULUM_DT / 20
+    for _ in range(20):
+        k1 = rate(state, action)
+        k2 = rate(state + dt / 2 * k1, action)
+        k3 = rate(state + dt / 2 * k2, action)
+        k4 = rate(state + dt * k3, action)
+        state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return Transitions(obs, action, state)
+
+
+def pendulum_reward(obs, action, next_obs):
+    return torch.cos(next_obs[..., 0])
+
+
+PENDULUM_TASK = Task("damped_pendulum", "none", pendulum_reward, angles=(0,), positions=(0,), velocities=(1,))
+
+
+def test_vin_model_fits_a_damped_pendulum_and_plans_through_the_propagation():
+    torch.manual_seed(0)
+    cfg = ModelConfig(type="VIN_PE", ensemble_size=3, hidden_size=32, num_layers=2, max_epochs=25, patience=25,
+                      lr=3e-3)
+    model = MODELS["VIN_PE"](2, 1, cfg, PENDULUM_TASK, 0, PENDULUM_DT)
+    history = model.fit(damped_pendulum_data(600, seed=0), np.random.default_rng(0))
+    test = damped_pendulum_data(200, seed=1)
+    view = model.planning_view()
+    obs = torch.as_tensor(test.obs, dtype=torch.float32).expand(view.members, -1, -1)
+    action = torch.as_tensor(test.action, dtype=torch.float32).expand(view.members, -1, -1)
+    mean, logvar = view.distribution(obs, action)
+    assert mean.shape == logvar.shape == (3, 200, 2)
+    next_obs, extras = view.advance(obs, mean)
+    assert next_obs.shape == (3, 200, 2) and extras.shape == (3, 200, 0)
+    # Unseen states: the velocity change is predicted to a small fraction of its spread.
+    true_delta = torch.as_tensor(test.next_obs - test.obs, dtype=torch.float32)
+    error = (mean - true_delta).pow(2).mean(dim=(0, 1)).sqrt()
+    assert (error / true_delta.std(0) < 0.1).all(), error / true_delta.std(0)
+    assert history[-1]["model/holdout_mse_best"] < 0.1 * history[0]["model/holdout_mse"]
+    returns = rollout_returns(view, PENDULUM_TASK, torch.zeros(2), torch.zeros(50, 5, 1), mode="ts_inf",
+                              particles=6, generator=torch.Generator().manual_seed(0))
+    assert returns.shape == (50,) and torch.isfinite(returns).all()
+
+
+def test_vin_state_dict_is_plain_tensors_and_round_trips():
+    torch.manual_seed(0)
+    cfg = ModelConfig(type="VIN_P", hidden_size=8, num_layers=1, max_epochs=2)
+    model = MODELS["VIN_P"](2, 1, cfg, PENDULUM_TASK, 0, PENDULUM_DT)
+    model.fit(damped_pendulum_data(100, seed=2), np.random.default_rng(0))
+    state = model.state_dict()
+    assert all(isinstance(value, torch.Tensor) for value in state.values())
+    torch.manual_seed(1)
+    fresh = MODELS["VIN_P"](2, 1, cfg, PENDULUM_TASK, 0, PENDULUM_DT)
+    fresh.load_state_dict(state)
+    obs, action = torch.randn(1, 9, 2), torch.randn(1, 9, 1)
+    for left, right in zip(model.planning_view().distribution(obs, action),
+                           fresh.planning_view().distribution(obs, action)):
+        torch.testing.assert_close(left, right)
+
+
+def test_a_task_without_positions_refuses_vin_at_build_time_in_one_line():
+    from pets.build import build
+    from pets.tasks import get_task
+
+    cfg = load_config(None, ["task=inverted_pendulum", "model.type=VIN_PE", "video_every=0", "trials=1"])
+    with pytest.raises(UnsupportedTaskError) as error:
+        build(cfg, get_task("inverted_pendulum"), render=False)
+    message = str(error.value)
+    assert "'inverted_pendulum'" in message and "Task.positions" in message and "\n" not in message
+    undeclared = Task("bare", "none", pendulum_reward)
+    with pytest.raises(ValueError, match="declares none"):
+        MODELS["VIN_PE"](2, 1, ModelConfig(type="VIN_PE"), undeclared, 0, PENDULUM_DT)
+    with pytest.raises(ValueError, match="control period"):
+        MODELS["VIN_PE"](2, 1, ModelConfig(type="VIN_PE"), PENDULUM_TASK, 0, None)
+
+
+def test_cartpole_builds_a_vin_with_the_envs_control_period():
+    from pets.build import build
+    from pets.tasks import get_task
+
+    cfg = load_config(None, ["model.type=VIN_PE", "video_every=0", "trials=1", "model.hidden_size=8"])
+    parts = build(cfg, get_task("cartpole_swingup"), render=False)
+    try:
+        assert parts.model.h == pytest.approx(0.04)
+        assert parts.model.ensemble.angle_columns == [1]
+    finally:
+        parts.env.close()
