@@ -113,6 +113,18 @@ def so2_verlet_step(embedding: Tensor, v: Tensor, h: float, potential_gradient: 
 
 
 # --- the learned parts ------------------------------------------------------------------------
+def scalar_gradient(function: Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
+    """Gradient ``[..., d]`` of ``function(x).sum()`` at ``x [..., d]`` by autograd, also under
+    ``no_grad`` (planning); itself differentiable (``create_graph``) only while grad is enabled,
+    so that a loss on it trains ``function``'s parameters."""
+    train = torch.is_grad_enabled()
+    with torch.enable_grad():
+        if not x.requires_grad:
+            x = x.detach().requires_grad_(True)
+        (gradient,) = torch.autograd.grad(function(x).sum(), x, create_graph=train)
+    return gradient if train else gradient.detach()
+
+
 def position_features(q: Tensor, angles: tuple[int, ...], standardise: Callable[[Tensor], Tensor] | None = None
                       ) -> Tensor:
     """q ``[..., dof]`` -> ``[standardised non-angle positions, sin, cos of the angles]``: a
@@ -148,13 +160,8 @@ class Potential(nn.Module):
         return self.network(position_features(q, self.angles, self.standardise), members)[0][..., 0]
 
     def gradient(self, q: Tensor, members: Tensor | None = None) -> Tensor:
-        """grad U ``[B, N, dof]`` by autograd; differentiable itself only while grad is enabled."""
-        train = torch.is_grad_enabled()
-        with torch.enable_grad():
-            if not q.requires_grad:
-                q = q.detach().requires_grad_(True)
-            (gradient,) = torch.autograd.grad(self(q, members).sum(), q, create_graph=train)
-        return gradient if train else gradient.detach()
+        """grad U ``[B, N, dof]`` (``scalar_gradient``)."""
+        return scalar_gradient(lambda position: self(position, members), q)
 
 
 class InverseMass(nn.Module):
