@@ -8,7 +8,8 @@ Gaussian noise. Each model learns the one-step map from the first N noisy observ
 batch, one-step squared error), then forecasts open loop from the true start state for 10 N
 steps (ten times the training span). Per model x system x N it reports the RMSE of the
 forecast over time (over seeds and both coordinates) and the true energy of the predicted
-states, relative to the true (conserved) energy.
+states, relative to the true (conserved) energy (its maximum over the forecast, and its mean over the
+last tenth, where drift would show), beside the exact map's own training loss on the same data.
 
 The models (each a ``[members, in, out]`` ensemble with one member per seed; the seeds differ in
 the noise and the initial weights):
@@ -65,22 +66,27 @@ SYSTEMS = {
 }
 
 
-def simulate(system: System, steps: int, substeps: int = 100) -> np.ndarray:
+def simulate(system: System, steps: int) -> np.ndarray:
     """The true trajectory at the observation times ``[steps + 1, 2]`` (float64)."""
-    def rate(state):
-        return np.array([state[1], -system.gradient(state[0])])
-
-    state, dt = np.array(system.start, dtype=np.float64), H / substeps
-    out = [state]
+    out = [np.array([system.start], dtype=np.float64)]
     for _ in range(steps):
-        for _ in range(substeps):
-            k1 = rate(state)
-            k2 = rate(state + dt / 2 * k1)
-            k3 = rate(state + dt / 2 * k2)
-            k4 = rate(state + dt * k3)
-            state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        out.append(state)
-    return np.stack(out)
+        out.append(true_step(system, out[-1]))
+    return np.concatenate(out)
+
+
+def true_step(system: System, states: np.ndarray, substeps: int = 100) -> np.ndarray:
+    """The exact one-step map (RK4 substeps) applied to each state ``[N, 2]``."""
+    def rate(state):
+        return np.stack([state[:, 1], -system.gradient(state[:, 0])], axis=1)
+
+    state, dt = states.copy(), H / substeps
+    for _ in range(substeps):
+        k1 = rate(state)
+        k2 = rate(state + dt / 2 * k1)
+        k3 = rate(state + dt / 2 * k2)
+        k4 = rate(state + dt * k3)
+        state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return state
 
 
 def mlp(members: int, in_dim: int, out_dim: int, hidden: int) -> GaussianEnsemble:
@@ -157,12 +163,12 @@ def run(system_name: str, n: int, seeds: list[int], noise: float, iterations: in
     steps = 10 * n
     truth = simulate(system, steps)
     true_energy = system.energy(truth[0])
-    result = {"system": system_name, "observations": n, "forecast_steps": steps, "models": {}}
+    observed = [truth[:n] + noise * np.random.default_rng([seed, n]).standard_normal((n, 2)) for seed in seeds]
+    # The training loss of the exact map: the floor below which a model fits the noise.
+    oracle = float(np.mean([((true_step(system, x[:-1]) - x[1:]) ** 2).mean() for x in observed]))
+    result = {"system": system_name, "observations": n, "forecast_steps": steps, "oracle_train_loss": oracle,
+              "models": {}}
     for name, model_class in MODELS.items():
-        observed = []
-        for seed in seeds:
-            rng = np.random.default_rng([seed, n])
-            observed.append(truth[:n] + noise * rng.standard_normal((n, 2)))
         torch.manual_seed(seeds[0] * 1000 + n)
         model = model_class(len(seeds), hidden).double()
         started = time.perf_counter()
@@ -178,6 +184,7 @@ def run(system_name: str, n: int, seeds: list[int], noise: float, iterations: in
             "train_loss": loss, "train_seconds": trained, "forecast_seconds": time.perf_counter() - started - trained,
             "rmse_end": float(rmse[tail].mean()), "rmse_over_time": rmse.tolist(),
             "max_rel_energy_error": float(energy_error.max(axis=0).mean()),
+            "rel_energy_error_end": float(energy_error[tail].mean()),
             "rel_energy_error_over_time": energy_error.mean(axis=1).tolist(),
             "finite": bool(np.isfinite(predicted).all())}
         print(f"  {system_name:8s} N={n:4d} {name:13s} loss {loss:.2e} rmse_end {rmse[tail].mean():.3f} "
@@ -230,12 +237,14 @@ def main() -> None:
     torch.set_num_threads(1)
     results = [run(system, n, args.seeds, args.noise, args.iterations, args.lr, args.hidden)
                for system in args.systems for n in args.observations]
-    print("\n| system | observations | model | forecast RMSE, last 10% | max rel. energy error | train loss |")
-    print("|---|---:|---|---:|---:|---:|")
+    print("\n| system | observations | model | forecast RMSE, last 10% | max rel. energy error | "
+          "mean rel. energy error, last 10% | train loss (exact map's) |")
+    print("|---|---:|---|---:|---:|---:|---:|")
     for result in results:
         for name, row in result["models"].items():
             print(f"| {result['system']} | {result['observations']} | {name} | {row['rmse_end']:.3f} | "
-                  f"{row['max_rel_energy_error']:.3f} | {row['train_loss']:.2e} |")
+                  f"{row['max_rel_energy_error']:.3f} | {row['rel_energy_error_end']:.3f} | "
+                  f"{row['train_loss']:.2e} ({result['oracle_train_loss']:.2e}) |")
     config = {key: (str(value) if isinstance(value, Path) else value) for key, value in vars(args).items()}
     (args.out / "forecast.json").write_text(json.dumps({"config": config, "h": H, "results": results}))
     plot(results, args.out / "forecast.png")
