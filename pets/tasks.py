@@ -51,6 +51,12 @@ class Task:
     start_distribution: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     """The env's start state as (mean, std) per observation entry, where it is known (PILCO's
     policy search starts from it); None: estimated from the trials' first observations."""
+    positions: tuple[int, ...] = ()
+    """Observation entries that are generalised positions ``q`` (m or rad), for models with
+    mechanical structure (``pets.models.vin``); empty: the task declares none."""
+    velocities: tuple[int, ...] = ()
+    """The entries of their time derivatives ``q_dot``, in the order of ``positions``. Which
+    positions are angles comes from ``angles``."""
     static_obs: tuple[int, ...] = ()
     """Observation entries constant within an episode (a goal): not predicted, kept as they are."""
     wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
@@ -254,6 +260,8 @@ TASKS: dict[str, Task] = {
         reward_fn=swingup_reward,
         obs_preprocess=cartpole_preprocess,
         angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
         saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
     ),
     # The same swing-up at PILCO's control period of 0.1 s (5 physics steps of 0.02 s, not 2).
@@ -264,6 +272,8 @@ TASKS: dict[str, Task] = {
         reward_fn=swingup_reward,
         obs_preprocess=cartpole_preprocess,
         angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
         saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
         start_distribution=((0.0,) * 4, (0.1,) * 4),
     ),
@@ -273,6 +283,8 @@ TASKS: dict[str, Task] = {
         reward_fn=pilco_cartpole_reward,
         obs_preprocess=cartpole_preprocess,
         angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
         saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
         start_distribution=((0.0,) * 4, (0.1,) * 4),
     ),
@@ -283,6 +295,8 @@ TASKS: dict[str, Task] = {
         reward_fn=pendulum_reward,
         obs_preprocess=lambda obs: torch.cat([torch.sin(obs[..., :1]), torch.cos(obs[..., :1]), obs[..., 1:]], -1),
         angles=(0,),
+        positions=(0,),
+        velocities=(1,),
         saturating_cost=_pendulum_tip_cost(),
         start_distribution=((0.0, 0.0), (float(np.pi / np.sqrt(3)), float(1 / np.sqrt(3)))),
         wrappers=(PendulumAngleObservation,),
