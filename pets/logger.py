@@ -15,8 +15,8 @@ from tqdm import tqdm
 
 from pets.video import encode_gif
 
-CONSOLE_KEYS = ("eval/return", "eval/success", "eval/test_success_rate", "eval/steps", "model/holdout_mse",
-                "time/plan_ms_per_step", "time/trial_s")
+CONSOLE_KEYS = ("eval/return", "eval/success", "eval/test_success_rate", "eval/violation", "eval/test_violation_rate",
+                "eval/steps", "model/holdout_mse", "time/plan_ms_per_step", "time/trial_s")
 
 
 class Logger:

@@ -29,11 +29,13 @@ def run_episode(env: gym.Env, agent: Agent, buffer: ReplayBuffer, max_steps: int
                 callbacks: Sequence[StepCallback] = ()) -> dict[str, float]:
     """Run one episode of at most ``max_steps``, storing every transition; returns its flat
     metrics (``eval/return``, ``eval/steps``, ``time/plan_ms_per_step``, ``time/env_steps_per_s``,
-    and ``eval/success`` for goal tasks). ``seed`` reseeds the env (once per run, for the first
+    ``eval/success`` for goal tasks, and ``eval/violation`` (1 if any step broke a state
+    constraint, else 0) for envs that report ``info["violation"]``). ``seed`` reseeds the env (once per run, for the first
     episode); later episodes continue its random stream."""
     obs, _ = env.reset(seed=seed)
     agent.reset()
     total, steps, plan_seconds, start, info = 0.0, 0, 0.0, time.perf_counter(), {}
+    violation: bool | None = None  # None: the env reports no constraint
     while steps < max_steps:
         for callback in callbacks:
             callback(env, steps)
@@ -44,6 +46,8 @@ def run_episode(env: gym.Env, agent: Agent, buffer: ReplayBuffer, max_steps: int
         next_obs, reward, terminated, truncated, info = env.step(action)
         buffer.add(obs, action, reward, next_obs, terminated)
         total += float(reward)
+        if "violation" in info:  # any violation counts, whether or not the env ended the trial on it
+            violation = bool(violation) or bool(info["violation"])
         obs = next_obs
         if terminated or truncated:
             break
@@ -51,6 +55,8 @@ def run_episode(env: gym.Env, agent: Agent, buffer: ReplayBuffer, max_steps: int
                "time/env_steps_per_s": steps / (time.perf_counter() - start)}
     if "is_success" in info:  # goal-conditioned tasks: success at the episode's end
         metrics["eval/success"] = float(info["is_success"])
+    if violation is not None:
+        metrics["eval/violation"] = float(violation)
     return metrics
 
 

@@ -2,8 +2,13 @@
 
 A task tells the dynamics model how to present observations to the network
 (``obs_preprocess``, e.g. sin/cos of angles) and tells the planner what a transition is worth
-(``reward_fn``) and whether it ends the episode (``termination_fn``). All functions are pure
-and batched over a leading dimension ``N``.
+(``reward_fn``), whether it ends the episode (``termination_fn``) and which states are unsafe
+(``constraints``, see ``pets.constraints``). All functions are pure and batched over a leading
+dimension ``N``.
+
+Safe-exploration variants (``*_wall``, ``*_safe``) use the same env id as their plain task with
+an env kwarg that turns the constraint on in the env (it then ends the trial on a violation
+and reports ``info["violation"]``); the plain tasks are unchanged.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from pets.constraints import BoxConstraint, box_violated, box_violation, check_constraints, violation_termination
 from pets.envs import CARTPOLE_PILCO_ID, CARTPOLE_SWINGUP_ID
 
 Tensor = torch.Tensor
@@ -52,6 +58,24 @@ class Task:
     """Observation entries constant within an episode (a goal): not predicted, kept as they are."""
     wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
     """Applied in order after ``gym.make`` (e.g. to flatten dict observations)."""
+    constraints: tuple[BoxConstraint, ...] = ()
+    """Box constraints ``(obs index, lower or None, upper or None)`` on the state (``pets.constraints``);
+    the env of a constrained task ends a trial on a violation and reports ``info["violation"]``."""
+    reward_after_termination: float = 0.0
+    """Reward the planner counts for each step of the horizon after a predicted termination. 0
+    suits rewards for staying alive; a cost task that ends on a violation sets its worst reward,
+    so that ending the trial early is no way out of the cost."""
+
+    def __post_init__(self):
+        check_constraints(self.constraints)
+
+    def violation(self, obs: Tensor) -> Tensor:
+        """How far ``obs [..., obs_dim]`` lies outside the constraints ``[...]`` (0 inside)."""
+        return box_violation(obs, self.constraints)
+
+    def violated(self, obs: Tensor) -> Tensor:
+        """Whether ``obs [..., obs_dim]`` breaks a constraint, bool ``[...]``."""
+        return box_violated(obs, self.constraints)
 
     def make_env(self, **kwargs: Any) -> gym.Env:
         env = gym.make(self.env_id, **(self.env_kwargs | kwargs))
@@ -190,6 +214,8 @@ def _register_robotics() -> None:
 
 # --- the PILCO cart-pole ----------------------------------------------------------------------
 PILCO_POLE_LENGTH, PILCO_COST_WIDTH = 0.5, 0.25  # m; must match pets/envs/cartpole_pilco.*
+PILCO_WALL = -0.7  # m; Kamthe & Deisenroth's wall: the cart stays at x >= -0.7 (passed to the env)
+PILCO_WALL_CONSTRAINTS: tuple[BoxConstraint, ...] = ((0, PILCO_WALL, None),)
 
 
 def pilco_cartpole_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
@@ -225,6 +251,18 @@ TASKS: dict[str, Task] = {
         obs_preprocess=cartpole_preprocess,
         angles=(1,),
         saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
+    ),
+    "cartpole_pilco_wall": Task(  # the same env with the wall on: crossing it ends the trial
+        name="cartpole_pilco_wall",
+        env_id=CARTPOLE_PILCO_ID,
+        reward_fn=pilco_cartpole_reward,
+        termination_fn=violation_termination(PILCO_WALL_CONSTRAINTS),
+        obs_preprocess=cartpole_preprocess,
+        env_kwargs={"wall": PILCO_WALL},
+        angles=(1,),
+        saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
+        constraints=PILCO_WALL_CONSTRAINTS,
+        reward_after_termination=-1.0,  # the cost's maximum: hitting the wall is no escape
     ),
     "halfcheetah": Task(
         name="halfcheetah", env_id="HalfCheetah-v5", reward_fn=halfcheetah_reward,

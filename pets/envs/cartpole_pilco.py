@@ -7,6 +7,12 @@ with N(0, 0.1^2) noise on every state entry. The reward is minus PILCO's saturat
 ``-(1 - exp(-d^2 / (2 * 0.25^2)))`` with ``d`` the distance of the pole tip from its upright
 position (0, 0.5); ``info["tip_distance"]`` gives ``d``; ``info["is_success"]`` applies Kamthe & Deisenroth's
 success rule: the tip within 8 cm of upright for the last 10 steps (so far).
+
+``wall`` (m, default None: no wall) puts Kamthe & Deisenroth's wall on the rail: the cart must
+stay at ``x >= wall``. Crossing it ends the trial (``terminated``) and every step's info then
+carries ``info["violation"]`` (True on the step that crossed); without a wall the key is absent.
+Note that a trial ended early collects fewer (negative) rewards: judge safe runs by the
+violation, not by the return alone.
 """
 
 from __future__ import annotations
@@ -15,6 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
+import torch
+
+from pets.constraints import box_violated
 from pets.envs.cartpole_swingup import MujocoCartpoleEnv
 
 POLE_LENGTH = 0.5  # m
@@ -34,6 +43,10 @@ class CartpolePilcoEnv(MujocoCartpoleEnv):
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
     model_path, frame_skip_steps = MODEL_PATH, 10
 
+    def __init__(self, wall: float | None = None, **kwargs):
+        self.constraints = () if wall is None else ((0, float(wall), None),)
+        super().__init__(**kwargs)
+
     def reset_model(self):
         self.recent_distances: list[float] = []
         return super().reset_model()
@@ -48,4 +61,8 @@ class CartpolePilcoEnv(MujocoCartpoleEnv):
             self.render()
         self.recent_distances = (self.recent_distances + [distance])[-SUCCESS_STEPS:]
         success = len(self.recent_distances) == SUCCESS_STEPS and max(self.recent_distances) < SUCCESS_DISTANCE
-        return obs, reward, False, False, {"tip_distance": distance, "is_success": success}
+        info = {"tip_distance": distance, "is_success": success}
+        terminated = False
+        if self.constraints:  # the same rule as the task's (pets.constraints), on this one state
+            terminated = info["violation"] = bool(box_violated(torch.from_numpy(obs), self.constraints))
+        return obs, reward, terminated, False, info

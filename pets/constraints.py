@@ -1,0 +1,56 @@
+"""Box constraints on observation entries, the state constraints of safe exploration (Kamthe &
+Deisenroth, 2018), as pure batched functions.
+
+A task declares its constraints as ``(index, lower, upper)`` triples: observation entry
+``index`` must stay in ``[lower, upper]``, an open side given as None. A state's violation is
+how far it lies outside the box, summed over the constraints, in the entries' own units (0
+inside); it is violated where that is positive, so the bounds themselves are allowed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+from torch import Tensor
+
+BoxConstraint = tuple[int, float | None, float | None]
+"""(observation index, lower bound or None, upper bound or None)."""
+
+
+def check_constraints(constraints: Sequence[BoxConstraint]) -> None:
+    """Raises ``ValueError`` for a constraint with no bound, or with lower above upper."""
+    for index, lower, upper in constraints:
+        if lower is None and upper is None:
+            raise ValueError(f"constraint on observation {index}: give a lower or an upper bound")
+        if lower is not None and upper is not None and lower > upper:
+            raise ValueError(f"constraint on observation {index}: lower bound {lower} above upper bound {upper}")
+
+
+def box_violation(obs: Tensor, constraints: Sequence[BoxConstraint]) -> Tensor:
+    """How far ``obs [..., obs_dim]`` lies outside the box, ``[...]`` (0 inside, or with no constraints)."""
+    total = torch.zeros(obs.shape[:-1], dtype=obs.dtype, device=obs.device)
+    for index, lower, upper in constraints:  # a handful of constraints: the batch is the inner loop
+        entry = obs[..., index]
+        if lower is not None:
+            total = total + (lower - entry).clamp_min(0.0)
+        if upper is not None:
+            total = total + (entry - upper).clamp_min(0.0)
+    return total
+
+
+def box_violated(obs: Tensor, constraints: Sequence[BoxConstraint]) -> Tensor:
+    """Whether ``obs [..., obs_dim]`` breaks any constraint, bool ``[...]``. Non-finite states
+    count as violations (a diverged prediction is not evidence of safety)."""
+    return (box_violation(obs, constraints) > 0) | ~torch.isfinite(obs).all(-1)
+
+
+def violation_termination(constraints: Sequence[BoxConstraint]
+                          ) -> Callable[[Tensor, Tensor, Tensor], Tensor]:
+    """The termination function of a task whose env ends a trial on a violation:
+    ``(obs, action, next_obs [N, obs_dim]) -> done [N]``, done where ``next_obs`` is violated."""
+    constraints = tuple(constraints)
+
+    def terminated(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+        return box_violated(next_obs, constraints)
+    return terminated
