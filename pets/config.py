@@ -130,6 +130,12 @@ class PlannerConfig:
     or on a GPU; states, rewards and returns stay float32 either way."""
     min_std: float = 0.0
     """Stop iterating once every sampling std is below this (0: never stop early)."""
+    chance_constraint: bool = False
+    """Plan under the task's state constraints (pets.planning.chance): a candidate whose particles
+    violate them somewhere in the horizon with probability above ``delta`` is infeasible, ranked
+    after every feasible one. Needs a task with constraints (e.g. cartpole_pilco_wall)."""
+    delta: float = 0.05
+    """The violation probability a feasible candidate may have (planner.chance_constraint)."""
     icem: ICEMConfig = field(default_factory=ICEMConfig)
     """Keys of planner.optimizer=icem only."""
     mppi: MPPIConfig = field(default_factory=MPPIConfig)
@@ -233,6 +239,15 @@ def validate(cfg: Config) -> Config:
     _check(p.icem.population_decay >= 1.0, "planner.icem.population_decay", "must be at least 1")
     _check(0.0 <= p.icem.keep_elites <= 1.0, "planner.icem.keep_elites", "must be in [0, 1]")
     _check(p.min_std >= 0.0, "planner.min_std", "must be non-negative")
+    _check(0.0 <= p.delta < 1.0, "planner.delta", f"must be in [0, 1), got {p.delta}")
+    if p.chance_constraint:
+        from pets.tasks import TASKS
+
+        _check(cfg.controller == "mpc", "planner.chance_constraint",
+               f"applies to the MPC planner; controller {cfg.controller!r} does not plan with it")
+        _check(cfg.task in TASKS and bool(TASKS[cfg.task].constraints), "planner.chance_constraint",
+               f"task {cfg.task!r} declares no state constraints; use a constrained task ("
+               + ", ".join(name for name, task in TASKS.items() if task.constraints) + ") or set it to false")
     _check(p.mppi.temperature > 0, "planner.mppi.temperature", "must be positive")
     _check(p.mppi.noise_std > 0, "planner.mppi.noise_std", "must be positive")
     _check(p.mppi.smoothing_window >= 1 and p.mppi.smoothing_window % 2 == 1, "planner.mppi.smoothing_window",

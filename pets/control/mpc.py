@@ -12,17 +12,21 @@ from torch import Tensor
 from pets.config import PlannerConfig
 from pets.models.base import DynamicsModel
 from pets.planning import OPTIMIZERS
-from pets.planning.propagation import rollout_returns
+from pets.planning.chance import feasibility_first_scores
+from pets.planning.propagation import rollout_outcomes
 from pets.tasks import Task
 
 
 class MPCAgent:
     """Replans every step with the optimiser ``cfg.optimizer`` names (``pets.planning.OPTIMIZERS``);
     warm-starts from the last solution shifted by one step (and from whatever else the optimiser
-    kept, e.g. iCEM's elites, shifted likewise)."""
+    kept, e.g. iCEM's elites, shifted likewise). With ``cfg.chance_constraint`` candidates are
+    scored feasible first (``pets.planning.chance``)."""
 
     def __init__(self, model: DynamicsModel, task: Task, cfg: PlannerConfig,
                  lower: np.ndarray, upper: np.ndarray, generator: torch.Generator):
+        if cfg.chance_constraint and not task.constraints:
+            raise ValueError(f"planner.chance_constraint: task {task.name!r} declares no state constraints")
         self.model, self.task, self.cfg, self.generator = model, task, cfg, generator
         device = generator.device
         self.lower = torch.as_tensor(lower, dtype=torch.float32, device=device)
@@ -53,14 +57,19 @@ class MPCAgent:
 
     def objective(self, obs: np.ndarray) -> Callable[[Tensor], Tensor]:
         """Scores candidate sequences ``[n, horizon, act_dim]`` from ``obs``: their mean return
-        over particles propagated through the model."""
+        over particles propagated through the model (under a chance constraint, feasible
+        candidates keep it and infeasible ones rank below them, by violation probability)."""
         state = torch.as_tensor(obs, dtype=torch.float32, device=self.model.device)
         view = self.model.planning_view(self.dtype)
         cfg = self.cfg
 
         def objective(candidates: Tensor) -> Tensor:
-            return rollout_returns(view, self.task, state, candidates, mode=cfg.propagation,
-                                   particles=cfg.particles, generator=self.generator)
+            outcome = rollout_outcomes(view, self.task, state, candidates, mode=cfg.propagation,
+                                       particles=cfg.particles, generator=self.generator,
+                                       violations=cfg.chance_constraint)
+            if outcome.violation is None:
+                return outcome.returns
+            return feasibility_first_scores(outcome.returns, outcome.violation, cfg.delta)
         return objective
 
     def plan(self, obs: np.ndarray) -> Tensor:

@@ -13,7 +13,8 @@ Modes (Chua et al., 2018, section 4):
 Particles of the trajectory-sampling modes are evaluated as a ``[members, rows_per_member]``
 grid, so that one batched matmul per layer runs all of them. The loop over time does only
 the model step: noise for the whole horizon is drawn in one call, and rewards and
-terminations are computed once, batched over the whole trajectory, after the loop. For
+terminations (and, where asked, constraint violations) are computed once, batched over the
+whole trajectory, after the loop. For
 ``ts_inf`` the grid is drawn once per call, so the loop does no gather or scatter at all.
 
 The model is seen only through its planning view (``pets.models.base.PlanningView``): the
@@ -25,6 +26,7 @@ above 0.5, for tasks without those functions). The task gives rewards and termin
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import torch
 from torch import Tensor
@@ -33,28 +35,56 @@ from pets.models.base import PlanningView
 from pets.tasks import Task
 
 
-@torch.no_grad()
-def rollout_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, *,
-                    mode: str, particles: int, generator: torch.Generator) -> Tensor:
-    """Mean return over particles of each candidate.
+class Outcome(NamedTuple):
+    returns: Tensor
+    """Each candidate's mean return over its particles ``[pop]``."""
+    violation: Tensor | None
+    """Each candidate's fraction of particles that broke a state constraint at some step of the
+    horizon ``[pop]`` (its empirical violation probability); None where not asked for."""
 
-    obs ``[obs_dim]`` (the current state), actions ``[pop, horizon, act_dim]`` -> ``[pop]``.
-    Rewards after a predicted termination do not count. A non-finite return becomes -inf
+
+@torch.no_grad()
+def rollout_outcomes(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, *, mode: str,
+                     particles: int, generator: torch.Generator, violations: bool = False) -> Outcome:
+    """Mean return over particles of each candidate and, with ``violations``, the fraction of
+    its particles that violated the task's constraints.
+
+    obs ``[obs_dim]`` (the current state), actions ``[pop, horizon, act_dim]``. Rewards (and
+    violations) after a predicted termination do not count. A non-finite return becomes -inf
     so that it ranks worst.
     """
     if mode not in PROPAGATIONS:
         raise ValueError(f"unknown propagation mode {mode!r}: one of {tuple(PROPAGATIONS)}")
-    returns = PROPAGATIONS[mode](model, task, obs, actions, particles, generator)
-    return torch.nan_to_num(returns, nan=-torch.inf, posinf=-torch.inf)
+    if violations and not task.constraints:
+        raise ValueError(f"task {task.name!r} declares no constraints: there is no violation to count")
+    returns, violation = PROPAGATIONS[mode](model, task, obs, actions, particles, generator, violations)
+    return Outcome(torch.nan_to_num(returns, nan=-torch.inf, posinf=-torch.inf), violation)
+
+
+def rollout_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, *,
+                    mode: str, particles: int, generator: torch.Generator) -> Tensor:
+    """``rollout_outcomes``' returns ``[pop]`` alone."""
+    return rollout_outcomes(model, task, obs, actions, mode=mode, particles=particles, generator=generator).returns
 
 
 def trajectory_returns(task: Task, states: Tensor, actions: Tensor, learned: Tensor | None = None,
                        model: PlanningView | None = None) -> Tensor:
-    """Undiscounted returns of whole trajectories, in one batched call of the task's functions.
+    """Undiscounted returns of whole trajectories ``[*batch]`` (``trajectory_outcomes``)."""
+    return trajectory_outcomes(task, states, actions, learned, model)[0]
+
+
+def trajectory_outcomes(task: Task, states: Tensor, actions: Tensor, learned: Tensor | None = None,
+                        model: PlanningView | None = None, violations: bool = False
+                        ) -> tuple[Tensor, Tensor | None]:
+    """Undiscounted returns of whole trajectories, in one batched call of the task's functions,
+    and with ``violations`` whether each broke a constraint (1.0) or not (0.0).
 
     states ``[horizon + 1, *batch, obs_dim]``, actions ``[horizon, *batch, act_dim]``, learned
-    ``[horizon, *batch, k]`` (the model's extra outputs, if any) -> ``[*batch]``. A step's
-    reward counts if no earlier step terminated (the terminal step's own reward counts).
+    ``[horizon, *batch, k]`` (the model's extra outputs, if any) -> returns ``[*batch]`` and
+    violations ``[*batch]`` or None. A step's reward counts if no earlier step terminated (the
+    terminal step's own reward counts); each step after the termination counts
+    ``task.reward_after_termination``. Violations are judged on the states reached
+    (``states[1:]``: the current state is given), up to and including the terminal step.
     """
     extra = 0
     if model is not None and model.learned_reward:
@@ -66,10 +96,22 @@ def trajectory_returns(task: Task, states: Tensor, actions: Tensor, learned: Ten
         done = task.termination_fn(states[:-1], actions, states[1:])
     elif model is not None and model.learned_termination:
         done = learned[..., extra] > 0.5
+    ended_before = None
     if done is not None:
         ended_before = torch.cumsum(done, dim=0) - done.long() > 0
-        rewards = torch.where(ended_before, 0.0, rewards)
-    return rewards.sum(0)
+        rewards = torch.where(ended_before, task.reward_after_termination, rewards)
+    violated = None
+    if violations:
+        step_violated = task.violated(states[1:])
+        if ended_before is not None:
+            step_violated = step_violated & ~ended_before
+        violated = step_violated.any(0).to(rewards.dtype)
+    return rewards.sum(0), violated
+
+
+def _per_candidate(values: Tensor | None, pop: int, particles: int) -> Tensor | None:
+    """Per-row values ``[>= pop * particles]`` (padding rows last) -> candidate means ``[pop]``."""
+    return None if values is None else values[:pop * particles].view(pop, particles).mean(1)
 
 
 def _grid_size(rows: int, members: int) -> int:
@@ -99,7 +141,7 @@ def _stack_extras(extras: list[Tensor]) -> Tensor | None:
 
 
 def _ts_inf_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
-                    particles: int, generator: torch.Generator) -> Tensor:
+                    particles: int, generator: torch.Generator, violations: bool = False) -> Outcome:
     pop, horizon, act_dim = actions.shape
     members, rows, device = model.members, pop * particles, obs.device
     per_member = _grid_size(rows, members)
@@ -115,14 +157,19 @@ def _ts_inf_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tenso
         next_state, extra = model.advance(states[-1], out)
         states.append(next_state)
         extras.append(extra)
-    grid_returns = trajectory_returns(task, torch.stack(states), grid_actions, _stack_extras(extras), model)
-    returns = torch.empty(members * per_member, device=device)
-    returns[assignment] = grid_returns.reshape(-1)
-    return returns[:rows].view(pop, particles).mean(1)
+    outcome = trajectory_outcomes(task, torch.stack(states), grid_actions, _stack_extras(extras), model, violations)
+
+    def flat(grid_values: Tensor | None) -> Tensor | None:
+        if grid_values is None:
+            return None
+        values = torch.empty(members * per_member, dtype=grid_values.dtype, device=device)
+        values[assignment] = grid_values.reshape(-1)
+        return values
+    return Outcome(*(_per_candidate(flat(v), pop, particles) for v in outcome))
 
 
 def _ts1_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
-                 particles: int, generator: torch.Generator) -> Tensor:
+                 particles: int, generator: torch.Generator, violations: bool = False) -> Outcome:
     pop, horizon, act_dim = actions.shape
     members, rows, device = model.members, pop * particles, obs.device
     per_member = _grid_size(rows, members)
@@ -145,12 +192,13 @@ def _ts1_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
         next_state, extra = model.advance(states[-1], out)
         states.append(next_state)
         extras.append(extra)
-    returns = trajectory_returns(task, torch.stack(states), flat_actions, _stack_extras(extras), model)
-    return returns[:rows].view(pop, particles).mean(1)
+    outcome = trajectory_outcomes(task, torch.stack(states), flat_actions, _stack_extras(extras), model, violations)
+    return Outcome(*(_per_candidate(v, pop, particles) for v in outcome))
 
 
 def _expectation_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
-                         particles: int = 1, generator: torch.Generator | None = None) -> Tensor:
+                         particles: int = 1, generator: torch.Generator | None = None,
+                         violations: bool = False) -> Outcome:
     """Particles and generator are unused: nothing is sampled."""
     pop, horizon, _ = actions.shape
     every_member = model.members, pop, -1
@@ -161,7 +209,8 @@ def _expectation_returns(model: PlanningView, task: Task, obs: Tensor, actions: 
         next_state, extra = model.advance(states[-1], mean.mean(0))
         states.append(next_state)
         extras.append(extra)
-    return trajectory_returns(task, torch.stack(states), step_actions, _stack_extras(extras), model)
+    return Outcome(*trajectory_outcomes(task, torch.stack(states), step_actions, _stack_extras(extras), model,
+                                        violations))
 
 
 def match_moments(particles: Tensor, generator: torch.Generator) -> Tensor:
@@ -175,7 +224,7 @@ def match_moments(particles: Tensor, generator: torch.Generator) -> Tensor:
 
 
 def _mixture_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, particles: int,
-                     generator: torch.Generator, moment_matching: bool) -> Tensor:
+                     generator: torch.Generator, moment_matching: bool, violations: bool) -> Outcome:
     pop, horizon, act_dim = actions.shape
     members, rows, device = model.members, pop * particles, obs.device
     # Flat rows [pop * particles]; each step all members see all rows ([members, rows] in one
@@ -198,23 +247,23 @@ def _mixture_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tens
             next_state = match_moments(next_state.view(pop, particles, -1), generator).view(rows, -1)
         states.append(next_state)
         extras.append(extra)
-    returns = trajectory_returns(task, torch.stack(states), step_actions, _stack_extras(extras), model)
-    return returns.view(pop, particles).mean(1)
+    outcome = trajectory_outcomes(task, torch.stack(states), step_actions, _stack_extras(extras), model, violations)
+    return Outcome(*(_per_candidate(v, pop, particles) for v in outcome))
 
 
 def _distribution_sampling_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, particles: int,
-                                   generator: torch.Generator) -> Tensor:
-    return _mixture_returns(model, task, obs, actions, particles, generator, moment_matching=False)
+                                   generator: torch.Generator, violations: bool = False) -> Outcome:
+    return _mixture_returns(model, task, obs, actions, particles, generator, False, violations)
 
 
 def _moment_matching_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, particles: int,
-                             generator: torch.Generator) -> Tensor:
-    return _mixture_returns(model, task, obs, actions, particles, generator, moment_matching=True)
+                             generator: torch.Generator, violations: bool = False) -> Outcome:
+    return _mixture_returns(model, task, obs, actions, particles, generator, True, violations)
 
 
-Propagation = Callable[[PlanningView, Task, Tensor, Tensor, int, torch.Generator], Tensor]
-"""(model, task, obs [obs_dim], actions [pop, horizon, act], particles, generator) -> each
-candidate's mean return over its particles [pop]."""
+Propagation = Callable[[PlanningView, Task, Tensor, Tensor, int, torch.Generator, bool], Outcome]
+"""(model, task, obs [obs_dim], actions [pop, horizon, act], particles, generator, violations) ->
+each candidate's mean return over its particles [pop] and, if asked, its violation probability."""
 
 PROPAGATIONS: dict[str, Propagation] = {
     "ts_inf": _ts_inf_returns,
