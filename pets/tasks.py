@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,7 +26,7 @@ import numpy as np
 import torch
 
 from pets.constraints import BoxConstraint, box_violated, box_violation, check_constraints, violation_termination
-from pets.envs import CARTPOLE_PILCO_ID, CARTPOLE_SWINGUP_ID
+from pets.envs import CARTPOLE_PILCO_ID, CARTPOLE_SWINGUP_ID, DOUBLE_PENDULUM_ID
 
 Tensor = torch.Tensor
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
@@ -235,6 +236,31 @@ def _tip_cost(pole_length: float, width: float) -> tuple[Tensor, Tensor]:
     return target, C.T @ C / width**2
 
 
+# --- the PILCO double pendulum -----------------------------------------------------------------
+DOUBLE_PENDULUM_LINK, DOUBLE_PENDULUM_COST_WIDTH = 0.5, 0.5  # m; must match pets/envs/double_pendulum.*
+DOUBLE_PENDULUM_ANGLE_LIMIT = 1.25 * math.pi
+"""rad: the safe variant keeps the inner link within 225 degrees of hanging either way, so it
+may reach upright (+-pi) from either side and overshoot it by 45 degrees, but never turn a
+full revolution (on a real rig, the cable to the outer motor would wind up)."""
+DOUBLE_PENDULUM_CONSTRAINTS: tuple[BoxConstraint, ...] = (
+    (0, -DOUBLE_PENDULUM_ANGLE_LIMIT, DOUBLE_PENDULUM_ANGLE_LIMIT),)
+
+
+def double_pendulum_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """Minus PILCO's saturating cost of the tip's distance from upright (0, 1 m), on
+    ``next_obs [N, 4] = [theta1, theta2 (relative), theta1_dot, theta2_dot]``."""
+    theta1, outer = next_obs[..., 0], next_obs[..., 0] + next_obs[..., 1]
+    dx = -DOUBLE_PENDULUM_LINK * (torch.sin(theta1) + torch.sin(outer))
+    dz = -DOUBLE_PENDULUM_LINK * (torch.cos(theta1) + torch.cos(outer)) - 2 * DOUBLE_PENDULUM_LINK
+    return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * DOUBLE_PENDULUM_COST_WIDTH**2)))
+
+
+def double_pendulum_preprocess(obs: Tensor) -> Tensor:
+    """[theta1, theta2, theta1_dot, theta2_dot] -> [sin, cos theta1, sin, cos theta2, theta1_dot, theta2_dot]."""
+    angles = obs[..., :2]
+    return torch.cat([torch.stack([torch.sin(angles), torch.cos(angles)], -1).flatten(-2), obs[..., 2:]], dim=-1)
+
+
 TASKS: dict[str, Task] = {
     "cartpole_swingup": Task(
         name="cartpole_swingup",
@@ -263,6 +289,17 @@ TASKS: dict[str, Task] = {
         saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
         constraints=PILCO_WALL_CONSTRAINTS,
         reward_after_termination=-1.0,  # the cost's maximum: hitting the wall is no escape
+    ),
+    "double_pendulum": Task(
+        name="double_pendulum", env_id=DOUBLE_PENDULUM_ID, reward_fn=double_pendulum_reward,
+        obs_preprocess=double_pendulum_preprocess, angles=(0, 1),
+    ),
+    "double_pendulum_safe": Task(  # the inner link's angle limited: crossing it ends the trial
+        name="double_pendulum_safe", env_id=DOUBLE_PENDULUM_ID, reward_fn=double_pendulum_reward,
+        termination_fn=violation_termination(DOUBLE_PENDULUM_CONSTRAINTS),
+        obs_preprocess=double_pendulum_preprocess, angles=(0, 1),
+        env_kwargs={"angle_limit": DOUBLE_PENDULUM_ANGLE_LIMIT},
+        constraints=DOUBLE_PENDULUM_CONSTRAINTS, reward_after_termination=-1.0,
     ),
     "halfcheetah": Task(
         name="halfcheetah", env_id="HalfCheetah-v5", reward_fn=halfcheetah_reward,

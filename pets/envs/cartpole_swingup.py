@@ -33,8 +33,9 @@ def swingup_reward_np(next_obs: np.ndarray, action: np.ndarray) -> np.ndarray:
 
 
 class MujocoCartpoleEnv(MujocoEnv):
-    """What the cart-pole envs share: observation ``[x, theta, x_dot, theta_dot]`` from qpos ++
-    qvel, the start hanging down with N(0, init_noise^2) noise on every entry. Subclasses set
+    """What the cart-pole envs share (and the double pendulum, whose two joints give the same
+    layout): observation ``[x, theta, x_dot, theta_dot]`` from qpos ++ qvel, the start hanging
+    down with N(0, init_noise^2) noise on every entry. Subclasses set
     ``model_path`` and ``frame_skip_steps`` and write ``step``."""
 
     model_path: Path
