@@ -30,8 +30,8 @@ def run_episode(env: gym.Env, agent: Agent, buffer: ReplayBuffer, max_steps: int
     """Run one episode of at most ``max_steps``, storing every transition; returns its flat
     metrics (``eval/return``, ``eval/steps``, ``time/plan_ms_per_step``, ``time/env_steps_per_s``,
     ``eval/success`` for goal tasks, and ``eval/violation`` (1 if any step broke a state
-    constraint, else 0) for envs that report ``info["violation"]``). ``seed`` reseeds the env (once per run, for the first
-    episode); later episodes continue its random stream."""
+    constraint, else 0) for envs that report ``info["violation"]``). ``seed`` reseeds the env
+    (once per run, for the first episode); later episodes continue its random stream."""
     obs, _ = env.reset(seed=seed)
     agent.reset()
     total, steps, plan_seconds, start, info = 0.0, 0, 0.0, time.perf_counter(), {}

@@ -20,7 +20,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
 import torch
 
 from pets.constraints import box_violated

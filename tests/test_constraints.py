@@ -1,0 +1,267 @@
+"""State constraints and chance-constrained planning: the box functions, the violation
+probability propagation estimates, the feasibility-first order, planners that pick the safe
+plan, the cart-pole wall ending a trial, and the config keys."""
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from pets.config import ConfigError, PlannerConfig, load_config
+from pets.constraints import box_violated, box_violation
+from pets.control.mpc import MPCAgent
+from pets.planning.chance import feasibility_first_scores
+from pets.planning.propagation import rollout_outcomes, trajectory_outcomes
+from pets.rollout import run_episode, scratch_buffer
+from pets.tasks import PILCO_WALL, Task, get_task
+from tests.test_propagation import constant_model, step_reward
+
+
+# --- the box ---------------------------------------------------------------------------------
+def test_violation_is_the_distance_outside_the_box():
+    constraints = ((0, -0.7, None), (1, -1.0, 2.0))
+    obs = torch.tensor([[0.0, 0.0], [-1.0, 0.0], [-0.7, 2.0], [-0.9, 3.5], [5.0, -4.0]])
+    # by hand: inside; 0.3 past x >= -0.7; on both bounds (allowed); 0.2 + 1.5; 0 + 3.0
+    torch.testing.assert_close(box_violation(obs, constraints), torch.tensor([0.0, 0.3, 0.0, 1.7, 3.0]))
+    assert box_violated(obs, constraints).tolist() == [False, True, False, True, True]
+    assert box_violated(torch.tensor([[math.nan, 0.0]]), constraints).item()  # diverged: not safe
+    assert box_violation(obs[None], constraints).shape == (1, 5)  # any leading batch shape
+
+
+def test_a_constraint_without_bounds_is_refused():
+    with pytest.raises(ValueError, match="observation 2"):
+        Task("bad", "none", step_reward, constraints=((2, None, None),))
+    with pytest.raises(ValueError, match="above upper"):
+        Task("bad", "none", step_reward, constraints=((0, 1.0, 0.0),))
+
+
+# --- the violation probability propagation estimates -----------------------------------------
+WALL_AT_25 = Task("walled", "none", step_reward, constraints=((0, None, 25.0),))
+
+
+@pytest.mark.parametrize("mode", ["ts_inf", "ts1", "expectation", "ds"])
+def test_a_particle_violates_exactly_when_its_trajectory_crosses(mode):
+    """Members move the state by 1, 10, 100 or 1000 a step; the state only grows, so a
+    trajectory crossed 25 in 3 steps iff it ended above 25, i.e. iff its return is above 25."""
+    outcome = rollout_outcomes(constant_model().planning_view(), WALL_AT_25, torch.zeros(1), torch.zeros(400, 3, 1),
+                               mode=mode, particles=1, generator=torch.Generator().manual_seed(0), violations=True)
+    torch.testing.assert_close(outcome.violation, (outcome.returns > 25).float())
+    if mode == "ts_inf":  # a quarter of the particles ride member 0 (3 after 3 steps): safe
+        assert outcome.violation.mean().item() == 0.75
+
+
+def test_violation_probability_is_the_fraction_of_particles():
+    """TS-inf deals the 400 particles evenly to the 4 members: 100 ride member 0 (safe), so
+    the violations over all candidates average exactly 3/4, each candidate's in steps of 1/8."""
+    outcome = rollout_outcomes(constant_model().planning_view(), WALL_AT_25, torch.zeros(1), torch.zeros(50, 3, 1),
+                               mode="ts_inf", particles=8, generator=torch.Generator().manual_seed(1),
+                               violations=True)
+    eighths = outcome.violation * 8
+    torch.testing.assert_close(eighths, eighths.round())
+    assert outcome.violation.mean().item() == 0.75
+    # A particle on member 0 returns 3, any other at least 30: the mean return bounds the count.
+    safe = 1 - outcome.violation
+    assert (outcome.returns >= safe * 3 + (1 - safe) * 30 - 1e-3).all()
+    assert (outcome.returns <= safe * 3 + (1 - safe) * 3000 + 1e-3).all()
+
+
+def noisy_walk(std=0.5):
+    """Each step adds N(0, std^2) (one probabilistic member, zero mean)."""
+    model = constant_model(torch.zeros(1), probabilistic=True)
+    with torch.no_grad():
+        model.ensemble.head.bias[:, 0, 1] = math.log(std**2)
+        model.ensemble.max_logvar.fill_(5.0)
+        model.ensemble.min_logvar.fill_(-20.0)
+    return model
+
+
+def test_one_step_violation_probability_matches_the_normal_tail():
+    task = Task("bound", "none", step_reward, constraints=((0, None, 0.4),))
+    outcome = rollout_outcomes(noisy_walk().planning_view(), task, torch.zeros(1), torch.zeros(40, 1, 1),
+                               mode="ts_inf", particles=500, generator=torch.Generator().manual_seed(0),
+                               violations=True)
+    tail = 0.5 * math.erfc(0.4 / 0.5 / math.sqrt(2))  # P(N(0, 0.5^2) > 0.4) = 0.2119
+    assert abs(outcome.violation.mean().item() - tail) < 0.01  # 20000 draws: std 0.003
+
+
+def test_horizon_violation_probability_matches_monte_carlo():
+    """P(a Gaussian random walk leaves [-1, 0.8] within 4 steps), against numpy's own walks."""
+    task = Task("band", "none", step_reward, constraints=((0, -1.0, 0.8),))
+    outcome = rollout_outcomes(noisy_walk().planning_view(), task, torch.zeros(1), torch.zeros(40, 4, 1),
+                               mode="ts_inf", particles=500, generator=torch.Generator().manual_seed(0),
+                               violations=True)
+    walks = np.cumsum(np.random.default_rng(0).normal(0.0, 0.5, size=(200_000, 4)), axis=1)
+    expected = ((walks > 0.8) | (walks < -1.0)).any(1).mean()
+    assert abs(outcome.violation.mean().item() - expected) < 0.012  # 4 std of 20000 draws
+
+
+def test_violations_after_the_termination_do_not_count_and_the_rest_costs():
+    """Terminated at step 2 (state 2), the state goes on to 5; the bound 3 is crossed only after
+    the end. Each step after the end counts reward_after_termination."""
+    task = Task("ends", "none", step_reward, lambda o, a, n: n[..., 0] >= 2.0,
+                constraints=((0, None, 3.0),), reward_after_termination=-7.0)
+    states = torch.arange(6.0).view(6, 1, 1)  # [horizon + 1, batch, obs]
+    returns, violated = trajectory_outcomes(task, states, torch.zeros(5, 1, 1), violations=True)
+    assert returns.item() == 1 + 1 - 7 * 3 and violated.item() == 0.0
+    returns, violated = trajectory_outcomes(Task("free", "none", step_reward, constraints=task.constraints),
+                                            states, torch.zeros(5, 1, 1), violations=True)
+    assert returns.item() == 5 and violated.item() == 1.0
+
+
+def test_the_unconstrained_path_counts_nothing():
+    outcome = rollout_outcomes(constant_model().planning_view(), WALL_AT_25, torch.zeros(1), torch.zeros(4, 3, 1),
+                               mode="ts1", particles=2, generator=torch.Generator().manual_seed(0))
+    assert outcome.violation is None
+    with pytest.raises(ValueError, match="no constraints"):
+        rollout_outcomes(constant_model().planning_view(), Task("free", "none", step_reward), torch.zeros(1),
+                         torch.zeros(4, 3, 1), mode="ts1", particles=2, generator=torch.Generator(), violations=True)
+
+
+# --- the feasibility-first order -------------------------------------------------------------
+def test_scores_order_feasible_by_return_then_infeasible_by_violation():
+    generator = torch.Generator().manual_seed(0)
+    returns = torch.randn(300, generator=generator) * 10
+    violation = torch.randint(0, 11, (300,), generator=generator) / 10  # ties on purpose
+    returns[:5] = returns[5:10]  # and ties on return
+    scores = feasibility_first_scores(returns, violation, delta=0.25)
+    expected = sorted(range(300), key=lambda i: (violation[i].item() > 0.25,
+                                                 violation[i].item() if violation[i].item() > 0.25 else 0.0,
+                                                 -returns[i].item()))
+    got = torch.argsort(-scores, stable=True).tolist()
+    assert [(violation[i].item(), returns[i].item()) for i in got] == \
+           [(violation[i].item(), returns[i].item()) for i in expected]
+    feasible = violation <= 0.25
+    torch.testing.assert_close(scores[feasible], returns[feasible])  # feasible ones keep their return
+    assert scores[~feasible].max() < returns.min() - 1e3 * (returns.max() - returns.min())
+
+
+def test_scores_leave_an_all_feasible_batch_alone_and_keep_diverged_last():
+    returns = torch.tensor([1.0, -math.inf, 3.0])
+    assert feasibility_first_scores(returns, torch.zeros(3), 0.05) is returns
+    scores = feasibility_first_scores(returns, torch.tensor([0.5, 0.0, 1.0]), 0.05)
+    assert scores[1] == -math.inf and scores[0] > scores[2]
+
+
+# --- the planners pick the safe plan ---------------------------------------------------------
+class PointMass:
+    """A 1-D point mass ``x' = x + a`` (exact, one member) as a model with a planning view."""
+
+    members, probabilistic, out_dim, learned_reward, learned_termination = 1, False, 1, False, False
+    device = torch.device("cpu")
+
+    def planning_view(self, dtype=torch.float32):
+        return self
+
+    def distribution(self, obs, action):
+        return action, None
+
+    def advance(self, obs, out):
+        return obs + out, obs[..., :0]
+
+
+WALL = 2.5
+RIGHTWARD = Task("rightward", "none", lambda o, a, n: n[..., 0], constraints=((0, None, WALL),))
+"""The reward is the position: running right (x = 1, 2, ..., 5: return 15) beats stopping at
+the wall (x = 1, 2, 2.5, 2.5, 2.5: return 10.5), but crosses it."""
+
+
+def plan_point_mass(optimizer, chance_constraint):
+    cfg = PlannerConfig(optimizer=optimizer, horizon=5, population=300, elites=30, iterations=6,
+                        propagation="ts_inf", particles=1, chance_constraint=chance_constraint)
+    agent = MPCAgent(PointMass(), RIGHTWARD, cfg, np.array([-1.0]), np.array([1.0]),
+                     torch.Generator().manual_seed(0))
+    plan = agent.plan(np.zeros(1))
+    positions = torch.cumsum(plan[:, 0], 0)
+    return positions, positions.sum().item()
+
+
+@pytest.mark.parametrize("optimizer", ["cem", "icem", "mppi"])
+def test_planner_prefers_the_safe_plan_under_a_chance_constraint(optimizer):
+    free_positions, free_return = plan_point_mass(optimizer, chance_constraint=False)
+    safe_positions, safe_return = plan_point_mass(optimizer, chance_constraint=True)
+    assert free_positions.max() > WALL + 0.5  # unconstrained: through the wall
+    assert safe_positions.max() <= WALL  # constrained: never past it
+    # ... and still near it (the best safe plan: 10.5; standing still: 0). MPPI averages the
+    # feasible sequences, so its mean keeps a margin from the wall (8.3 here; CEM 9.9, iCEM 10.3).
+    assert safe_return > 8.0
+    assert free_return > safe_return
+
+
+def test_chance_constraint_needs_a_constrained_task():
+    with pytest.raises(ValueError, match="chance_constraint"):
+        MPCAgent(PointMass(), Task("free", "none", step_reward), PlannerConfig(chance_constraint=True),
+                 np.array([-1.0]), np.array([1.0]), torch.Generator())
+
+
+# --- the wall in the env and the trial's metrics ---------------------------------------------
+class Push:
+    def __init__(self, force):
+        self.force = force
+
+    def reset(self):
+        pass
+
+    def act(self, obs):
+        return np.array([self.force])
+
+
+def test_the_wall_ends_the_trial_and_is_logged():
+    task = get_task("cartpole_pilco_wall")
+    env = task.make_env()
+    metrics = run_episode(env, Push(-10.0), scratch_buffer(env, 40), 40, seed=0)
+    assert metrics["eval/violation"] == 1.0 and metrics["eval/steps"] < 40
+    last = env.unwrapped.data.qpos[0]
+    assert last < PILCO_WALL
+    buffer = scratch_buffer(env, 40)
+    metrics = run_episode(env, Push(10.0), buffer, 40, seed=0)  # away from the wall
+    assert metrics["eval/violation"] == 0.0 and metrics["eval/steps"] == 40
+    # The planner's termination function agrees with the env's.
+    data = buffer.transitions()
+    assert not task.termination_fn(*(torch.as_tensor(x) for x in (data.obs, data.action, data.next_obs))).any()
+    assert task.termination_fn(torch.zeros(1, 4), torch.zeros(1, 1), torch.tensor([[-0.71, 0, 0, 0]])).item()
+    plain = gym.make("pets/CartpolePilco-v0")
+    assert "eval/violation" not in run_episode(plain, Push(-10.0), scratch_buffer(plain, 40), 40, seed=0)
+
+
+def test_a_wall_trial_logs_its_violation(tmp_path):
+    from pets.build import build
+    from pets.logger import Logger
+    from pets.trainer import Trainer
+
+    cfg = load_config(None, ["task=cartpole_pilco_wall", "trials=1", "video_every=0", "progress=false",
+                             "model.ensemble_size=2", "model.hidden_size=8", "model.num_layers=1",
+                             "model.max_epochs=1", "planner.horizon=3", "planner.population=8",
+                             "planner.elites=2", "planner.iterations=1", "planner.particles=2",
+                             "planner.chance_constraint=true"])
+    trainer = Trainer(cfg, build(cfg, get_task(cfg.task)), tmp_path)
+    logger = Logger(tmp_path, tensorboard=False, console=False)
+    history = trainer.run(logger)
+    logger.close()
+    rows = [json.loads(line) for line in (tmp_path / "trials.jsonl").read_text().splitlines()]
+    assert [r["eval/violation"] for r in rows] == [r["eval/violation"] for r in history]
+    assert all(r["eval/violation"] in (0.0, 1.0) for r in rows)
+    assert all((r["eval/violation"] == 1.0) == (r["eval/steps"] < 40) for r in rows)
+
+
+# --- config -----------------------------------------------------------------------------------
+@pytest.mark.parametrize("overrides, key", [
+    (["planner.delta=1.5"], "planner.delta"),
+    (["planner.delta=-0.1"], "planner.delta"),
+    (["task=cartpole_pilco", "planner.chance_constraint=true"], "planner.chance_constraint"),
+    (["task=Pendulum-v1", "planner.chance_constraint=true"], "planner.chance_constraint"),
+    (["task=cartpole_pilco_wall", "planner.chance_constraint=true", "controller=pilco", "model.type=GP"],
+     "planner.chance_constraint"),
+    (["planner.chance_constraint=maybe"], "planner.chance_constraint"),
+])
+def test_bad_chance_constraint_keys_are_named(overrides, key):
+    with pytest.raises(ConfigError, match=f"'{key}'"):
+        load_config(None, overrides)
+
+
+def test_chance_constraint_config_loads_for_a_constrained_task():
+    cfg = load_config(None, ["task=cartpole_pilco_wall", "planner.chance_constraint=true", "planner.delta=0.1"])
+    assert cfg.planner.chance_constraint and cfg.planner.delta == 0.1
+    assert not load_config(None, []).planner.chance_constraint  # off by default: plans as before
