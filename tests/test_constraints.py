@@ -134,13 +134,16 @@ def test_scores_order_feasible_by_return_then_infeasible_by_violation():
     assert [(violation[i].item(), returns[i].item()) for i in got] == \
            [(violation[i].item(), returns[i].item()) for i in expected]
     feasible = violation <= 0.25
-    torch.testing.assert_close(scores[feasible], returns[feasible])  # feasible ones keep their return
-    assert scores[~feasible].max() < returns.min() - 1e3 * (returns.max() - returns.min())
+    torch.testing.assert_close(scores[feasible], returns[feasible].double())  # feasible ones keep their return
+    assert scores[~feasible].max() < returns.min() - 1e9
+    # Absolute scores: a lone infeasible candidate still ranks below a feasible one of another batch.
+    lone = feasibility_first_scores(torch.tensor([1e6]), torch.tensor([0.5]), 0.25)
+    assert lone.item() < feasibility_first_scores(torch.tensor([-1e6]), torch.tensor([0.0]), 0.25).item()
 
 
 def test_scores_leave_an_all_feasible_batch_alone_and_keep_diverged_last():
     returns = torch.tensor([1.0, -math.inf, 3.0])
-    assert feasibility_first_scores(returns, torch.zeros(3), 0.05) is returns
+    assert torch.equal(feasibility_first_scores(returns, torch.zeros(3), 0.05), returns.double())
     scores = feasibility_first_scores(returns, torch.tensor([0.5, 0.0, 1.0]), 0.05)
     assert scores[1] == -math.inf and scores[0] > scores[2]
 
@@ -188,6 +191,29 @@ def test_planner_prefers_the_safe_plan_under_a_chance_constraint(optimizer):
     # feasible sequences, so its mean keeps a margin from the wall (8.3 here; CEM 9.9, iCEM 10.3).
     assert safe_return > 8.0
     assert free_return > safe_return
+
+
+class NoisyPointMass(PointMass):
+    """``x' = x + a + N(0, 0.2^2)``."""
+
+    probabilistic = True
+
+    def distribution(self, obs, action):
+        return action, torch.full_like(action, math.log(0.2**2))
+
+
+def test_chance_constrained_plan_keeps_its_violation_probability_below_delta():
+    """With noise the plan must keep a margin from the wall; its probability of crossing,
+    by numpy's own Monte Carlo of the planned sequence, stays near or below delta = 0.05."""
+    cfg = PlannerConfig(optimizer="cem", horizon=5, population=300, elites=30, iterations=6,
+                        propagation="ts_inf", particles=40, chance_constraint=True)
+    agent = MPCAgent(NoisyPointMass(), RIGHTWARD, cfg, np.array([-1.0]), np.array([1.0]),
+                     torch.Generator().manual_seed(0))
+    plan = agent.plan(np.zeros(1))[:, 0].numpy()
+    walks = np.cumsum(plan + np.random.default_rng(0).normal(0.0, 0.2, size=(100_000, 5)), axis=1)
+    probability = (walks > WALL).any(1).mean()
+    assert probability < 0.1  # delta, plus the planner's own sampling error with 40 particles
+    assert plan.sum() > WALL - 1.0  # but it still goes most of the way
 
 
 def test_chance_constraint_needs_a_constrained_task():

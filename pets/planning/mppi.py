@@ -58,7 +58,8 @@ def mppi_optimize(objective: Objective, nominal: Tensor, lower: Tensor, upper: T
         returns = torch.nan_to_num(objective(candidates), nan=-torch.inf)
         if not torch.isfinite(returns.max()):
             continue  # every candidate diverged: keep the nominal sequence
-        weights = torch.softmax(returns / temperature, dim=0)
+        # The scores may be float64 (chance-constrained planning): the weights follow the actions.
+        weights = torch.softmax(returns / temperature, dim=0).to(nominal.dtype)
         nominal = nominal + torch.einsum("p,pha->ha", weights, candidates - nominal)
         # The filter's weights are partly negative (order >= 2): it can overshoot the bounds.
         nominal = torch.clamp(savgol_smooth(nominal, smoothing_window, smoothing_order), lower, upper)
