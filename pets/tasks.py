@@ -2,14 +2,20 @@
 
 A task tells the dynamics model how to present observations to the network
 (``obs_preprocess``, e.g. sin/cos of angles) and tells the planner what a transition is worth
-(``reward_fn``) and whether it ends the episode (``termination_fn``). All functions are pure
-and batched over a leading dimension ``N``.
+(``reward_fn``), whether it ends the episode (``termination_fn``) and which states are unsafe
+(``constraints``, see ``pets.constraints``). All functions are pure and batched over a leading
+dimension ``N``.
+
+Safe-exploration variants (``*_wall``, ``*_safe``) use the same env id as their plain task with
+an env kwarg that turns the constraint on in the env (it then ends the trial on a violation
+and reports ``info["violation"]``); the plain tasks are unchanged.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import math
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -19,7 +25,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from pets.envs import CARTPOLE_PILCO_ID, CARTPOLE_SWINGUP_ID
+from pets.constraints import BoxConstraint, box_violated, box_violation, check_constraints, violation_termination
+from pets.envs import CARTPOLE_PILCO_ID, CARTPOLE_SWINGUP_ID, DOUBLE_PENDULUM_ID
 
 Tensor = torch.Tensor
 RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
@@ -61,6 +68,24 @@ class Task:
     """Observation entries constant within an episode (a goal): not predicted, kept as they are."""
     wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
     """Applied in order after ``gym.make`` (e.g. to flatten dict observations)."""
+    constraints: tuple[BoxConstraint, ...] = ()
+    """Box constraints ``(obs index, lower or None, upper or None)`` on the state (``pets.constraints``);
+    the env of a constrained task ends a trial on a violation and reports ``info["violation"]``."""
+    reward_after_termination: float = 0.0
+    """Reward the planner counts for each step of the horizon after a predicted termination. 0
+    suits rewards for staying alive; a cost task that ends on a violation sets its worst reward,
+    so that ending the trial early is no way out of the cost."""
+
+    def __post_init__(self):
+        check_constraints(self.constraints)
+
+    def violation(self, obs: Tensor) -> Tensor:
+        """How far ``obs [..., obs_dim]`` lies outside the constraints ``[...]`` (0 inside)."""
+        return box_violation(obs, self.constraints)
+
+    def violated(self, obs: Tensor) -> Tensor:
+        """Whether ``obs [..., obs_dim]`` breaks a constraint, bool ``[...]``."""
+        return box_violated(obs, self.constraints)
 
     def make_env(self, **kwargs: Any) -> gym.Env:
         env = gym.make(self.env_id, **(self.env_kwargs | kwargs))
@@ -199,6 +224,8 @@ def _register_robotics() -> None:
 
 # --- the PILCO cart-pole ----------------------------------------------------------------------
 PILCO_POLE_LENGTH, PILCO_COST_WIDTH = 0.5, 0.25  # m; must match pets/envs/cartpole_pilco.*
+PILCO_WALL = -0.7  # m; Kamthe & Deisenroth's wall: the cart stays at x >= -0.7 (passed to the env)
+PILCO_WALL_CONSTRAINTS: tuple[BoxConstraint, ...] = ((0, PILCO_WALL, None),)
 
 
 def pilco_cartpole_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
@@ -253,6 +280,31 @@ def _pendulum_tip_cost() -> tuple[Tensor, Tensor]:
     return target, C.T @ C / PENDULUM_COST_WIDTH**2
 
 
+# --- the PILCO double pendulum -----------------------------------------------------------------
+DOUBLE_PENDULUM_LINK, DOUBLE_PENDULUM_COST_WIDTH = 0.5, 0.5  # m; must match pets/envs/double_pendulum.*
+DOUBLE_PENDULUM_ANGLE_LIMIT = 1.25 * math.pi
+"""rad: the safe variant keeps the inner link within 225 degrees of hanging either way, so it
+may reach upright (+-pi) from either side and overshoot it by 45 degrees, but never turn a
+full revolution (on a real rig, the cable to the outer motor would wind up)."""
+DOUBLE_PENDULUM_CONSTRAINTS: tuple[BoxConstraint, ...] = (
+    (0, -DOUBLE_PENDULUM_ANGLE_LIMIT, DOUBLE_PENDULUM_ANGLE_LIMIT),)
+
+
+def double_pendulum_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """Minus PILCO's saturating cost of the tip's distance from upright (0, 1 m), on
+    ``next_obs [N, 4] = [theta1, theta2 (relative), theta1_dot, theta2_dot]``."""
+    theta1, outer = next_obs[..., 0], next_obs[..., 0] + next_obs[..., 1]
+    dx = -DOUBLE_PENDULUM_LINK * (torch.sin(theta1) + torch.sin(outer))
+    dz = -DOUBLE_PENDULUM_LINK * (torch.cos(theta1) + torch.cos(outer)) - 2 * DOUBLE_PENDULUM_LINK
+    return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * DOUBLE_PENDULUM_COST_WIDTH**2)))
+
+
+def double_pendulum_preprocess(obs: Tensor) -> Tensor:
+    """[theta1, theta2, theta1_dot, theta2_dot] -> [sin, cos theta1, sin, cos theta2, theta1_dot, theta2_dot]."""
+    angles = obs[..., :2]
+    return torch.cat([torch.stack([torch.sin(angles), torch.cos(angles)], -1).flatten(-2), obs[..., 2:]], dim=-1)
+
+
 TASKS: dict[str, Task] = {
     "cartpole_swingup": Task(
         name="cartpole_swingup",
@@ -300,6 +352,32 @@ TASKS: dict[str, Task] = {
         saturating_cost=_pendulum_tip_cost(),
         start_distribution=((0.0, 0.0), (float(np.pi / np.sqrt(3)), float(1 / np.sqrt(3)))),
         wrappers=(PendulumAngleObservation,),
+    ),
+    "cartpole_pilco_wall": Task(  # the same env with the wall on: crossing it ends the trial
+        name="cartpole_pilco_wall",
+        env_id=CARTPOLE_PILCO_ID,
+        reward_fn=pilco_cartpole_reward,
+        termination_fn=violation_termination(PILCO_WALL_CONSTRAINTS),
+        obs_preprocess=cartpole_preprocess,
+        env_kwargs={"wall": PILCO_WALL},
+        angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
+        saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
+        start_distribution=((0.0,) * 4, (0.1,) * 4),
+        constraints=PILCO_WALL_CONSTRAINTS,
+        reward_after_termination=-1.0,  # the cost's maximum: hitting the wall is no escape
+    ),
+    "double_pendulum": Task(
+        name="double_pendulum", env_id=DOUBLE_PENDULUM_ID, reward_fn=double_pendulum_reward,
+        obs_preprocess=double_pendulum_preprocess, angles=(0, 1), positions=(0, 1), velocities=(2, 3),
+    ),
+    "double_pendulum_safe": Task(  # the inner link's angle limited: crossing it ends the trial
+        name="double_pendulum_safe", env_id=DOUBLE_PENDULUM_ID, reward_fn=double_pendulum_reward,
+        termination_fn=violation_termination(DOUBLE_PENDULUM_CONSTRAINTS),
+        obs_preprocess=double_pendulum_preprocess, angles=(0, 1), positions=(0, 1), velocities=(2, 3),
+        env_kwargs={"angle_limit": DOUBLE_PENDULUM_ANGLE_LIMIT},
+        constraints=DOUBLE_PENDULUM_CONSTRAINTS, reward_after_termination=-1.0,
     ),
     "halfcheetah": Task(
         name="halfcheetah", env_id="HalfCheetah-v5", reward_fn=halfcheetah_reward,

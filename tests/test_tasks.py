@@ -114,5 +114,6 @@ def test_pendulum_reward_and_saturating_cost_agree_with_the_env():
 def test_the_10hz_swingup_steps_a_tenth_of_a_second():
     task = get_task("cartpole_swingup_10hz")
     env = task.make_env()
-    assert abs(env.unwrapped.dt - 0.1) < 1e-12 and abs(get_task("cartpole_swingup").make_env().unwrapped.dt - 0.04) < 1e-12
+    assert abs(env.unwrapped.dt - 0.1) < 1e-12
+    assert abs(get_task("cartpole_swingup").make_env().unwrapped.dt - 0.04) < 1e-12
     env.close()

@@ -33,8 +33,9 @@ def swingup_reward_np(next_obs: np.ndarray, action: np.ndarray) -> np.ndarray:
 
 
 class MujocoCartpoleEnv(MujocoEnv):
-    """What the cart-pole envs share: observation ``[x, theta, x_dot, theta_dot]`` from qpos ++
-    qvel, the start hanging down with N(0, init_noise^2) noise on every entry. Subclasses set
+    """What the cart-pole envs share (and the double pendulum, whose two joints give the same
+    layout): observation ``[x, theta, x_dot, theta_dot]`` from qpos ++ qvel, the start hanging
+    down with N(0, init_noise^2) noise on every entry. Subclasses set
     ``model_path`` and ``frame_skip_steps`` and write ``step``."""
 
     model_path: Path
@@ -48,8 +49,9 @@ class MujocoCartpoleEnv(MujocoEnv):
             fps = type(self).metadata["render_fps"] * self.frame_skip_steps / frame_skip
             self.metadata = type(self).metadata | {"render_fps": round(fps)}
         observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
-        super().__init__(str(self.model_path), frame_skip=frame_skip or self.frame_skip_steps, observation_space=observation_space,
-                         render_mode=render_mode, width=width, height=height, camera_name="side")
+        super().__init__(str(self.model_path), frame_skip=frame_skip or self.frame_skip_steps,
+                         observation_space=observation_space, render_mode=render_mode, width=width, height=height,
+                         camera_name="side")
 
     def _get_obs(self) -> np.ndarray:
         return np.concatenate([self.data.qpos, self.data.qvel]).astype(np.float64)
