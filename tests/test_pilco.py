@@ -156,3 +156,47 @@ def test_checkpointed_steps_give_the_same_cost_and_gradient():
     torch.testing.assert_close(results[0][0], results[1][0])
     for plain, checkpointed in zip(results[0][1], results[1][1]):
         torch.testing.assert_close(plain, checkpointed)
+
+
+
+
+def test_a_tiny_pilco_run_learns_to_reach_the_target(tmp_path):
+    """One random trial, then two PILCO trials on a point mass: the learned policy ends near the
+    target, and its trial costs far less than the random one's."""
+    import gymnasium as gym
+    import numpy as np
+
+    from pets.build import build
+    from pets.config import load_config
+    from pets.tasks import Task
+    from pets.trainer import Trainer
+
+    class Env(gym.Env):
+        observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(1,), dtype=np.float64)
+        action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            self.x = -1.0 + 0.05 * self.np_random.normal()
+            return np.array([self.x]), {}
+
+        def step(self, action):
+            self.x += 0.3 * float(np.clip(action[0], -1, 1))
+            cost = 1 - np.exp(-((self.x - 0.5) ** 2) / (2 * 0.3**2))
+            return np.array([self.x]), -cost, False, False, {}
+
+    def reward(obs, action, next_obs):
+        return -(1 - torch.exp(-((next_obs[..., 0] - 0.5) ** 2) / (2 * 0.3**2)))
+
+    task = Task(name="point_mass", env_id="unused", reward_fn=reward,
+                saturating_cost=(torch.tensor([0.5], dtype=torch.float64), torch.eye(1, dtype=torch.float64) / 0.3**2),
+                start_distribution=((-1.0,), (0.05,)))
+    cfg = load_config(None, ["task=point_mass", "controller=pilco", "model.type=GP", "trials=2", "random_trials=1",
+                             "trial_length=10", "pilco.policy=linear", "pilco.iterations=30", "model.gp_iterations=30",
+                             "video_every=0", "progress=false", "tensorboard=false", "threads=1"])
+    env = gym.wrappers.TimeLimit(Env(), 10)
+    history = Trainer(cfg, build(cfg, task, make=lambda **_: env), tmp_path).run()
+    random_cost, learned_cost = history[0]["eval/return"], history[-1]["eval/return"]
+    assert learned_cost > random_cost + 3, (random_cost, learned_cost)  # of at most 10
+    x_final = env.unwrapped.x
+    assert abs(x_final - 0.5) < 0.15, x_final
