@@ -200,3 +200,20 @@ def test_a_tiny_pilco_run_learns_to_reach_the_target(tmp_path):
     assert learned_cost > random_cost + 3, (random_cost, learned_cost)  # of at most 10
     x_final = env.unwrapped.x
     assert abs(x_final - 0.5) < 0.15, x_final
+
+
+def test_policy_search_survives_a_cost_that_is_not_finite_somewhere():
+    """Past w = 1 the cost is NaN (as a diverging moment-matched prediction can be): the search
+    must end finite, at a point no worse than its start, inside the region where it is defined."""
+    policy = torch.nn.Linear(1, 1, bias=False).double()
+    with torch.no_grad():
+        policy.weight.fill_(-2.0)
+
+    def objective():
+        w = policy.weight[0, 0]
+        return torch.where(w < 1, (w - 3) ** 2, torch.full_like(w, float("nan")))
+
+    start = float(objective())
+    value = optimize_policy(policy, objective, iterations=20)
+    assert value == value and value < start  # finite (not NaN) and lower
+    assert policy.weight.item() < 1

@@ -12,6 +12,7 @@ expected saturating cost; its gradient comes from autograd through every step.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any, NamedTuple, Protocol
 
@@ -86,26 +87,34 @@ def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], it
     """L-BFGS on ``objective()`` (the long-term cost) over the policy's parameters; returns the
     final value. ``iterations`` bounds the L-BFGS iterations, and three times that the cost
     evaluations (line-search trials included; the MATLAB reference allows up to 30 per line
-    search). A step whose cost is not finite is refused (the parameters go back)."""
-    optimizer = torch.optim.LBFGS(list(policy.parameters()), max_iter=iterations, max_eval=3 * iterations,
+    search). The policy ends at the best parameters evaluated: a step into a region where the
+    cost is not finite is seen by the line search as a very high cost, and a line search that
+    breaks down (torch's strong-Wolfe search can, on such values) ends the search there."""
+    parameters = list(policy.parameters())
+    optimizer = torch.optim.LBFGS(parameters, max_iter=iterations, max_eval=3 * iterations,
                                   line_search_fn="strong_wolfe")
+    best = {"value": math.inf, "parameters": [p.detach().clone() for p in parameters]}
 
     def closure() -> Tensor:
         optimizer.zero_grad()
         value = objective()
-        if torch.isfinite(value):
-            value.backward()
+        if not torch.isfinite(value):
+            for p in parameters:
+                p.grad = torch.zeros_like(p)
+            return torch.tensor(1e10, dtype=value.dtype)
+        value.backward()
+        if value.item() < best["value"]:
+            best["value"], best["parameters"] = value.item(), [p.detach().clone() for p in parameters]
         return value
 
-    before = [p.detach().clone() for p in policy.parameters()]
-    optimizer.step(closure)
+    try:
+        optimizer.step(closure)
+    except (IndexError, RuntimeError):  # a broken-down line search: keep the best point seen
+        pass
     with torch.no_grad():
-        value = objective()
-        if not torch.isfinite(value):
-            for parameter, old in zip(policy.parameters(), before):
-                parameter.copy_(old)
-            value = objective()
-    return float(value)
+        for parameter, kept in zip(parameters, best["parameters"]):
+            parameter.copy_(kept)
+        return float(objective())
 
 
 class Prediction(NamedTuple):
