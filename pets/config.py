@@ -233,6 +233,8 @@ def validate(cfg: Config) -> Config:
     _check(m.gp_max_points >= 2, "model.gp_max_points", "must be at least 2")
     _check(m.activation in ACTIVATIONS, "model.activation",
            f"must be one of {tuple(ACTIVATIONS)}, got {m.activation!r}")
+    _check(not (m.type.startswith("VIN") and m.activation == "relu"), "model.activation",
+           "a VIN's potential is differentiated in training: use a smooth activation (tanh, silu, ...), not relu")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
            f"must be one of {tuple(PROPAGATIONS)}, got {p.propagation!r}")
     _check(p.optimizer in OPTIMIZERS, "planner.optimizer",

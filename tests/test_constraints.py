@@ -291,3 +291,34 @@ def test_chance_constraint_config_loads_for_a_constrained_task():
     cfg = load_config(None, ["task=cartpole_pilco_wall", "planner.chance_constraint=true", "planner.delta=0.1"])
     assert cfg.planner.chance_constraint and cfg.planner.delta == 0.1
     assert not load_config(None, []).planner.chance_constraint  # off by default: plans as before
+
+
+class SquaredPush(PointMass):
+    """``x' = x + a^2``: pushing either way moves right, so two safe plans (a = +-0.6) average to
+    a = 0, which stays at the start."""
+
+    def distribution(self, obs, action):
+        return action**2, None
+
+
+def test_an_averaged_plan_that_breaks_the_constraint_is_not_executed(monkeypatch):
+    """An optimiser that returns the mean of what it scored (as CEM and MPPI do) can return a plan
+    no candidate was: with x >= 0.25 required, +-0.6 are safe and their mean 0 is not. The agent
+    then executes the best safe candidate it scored instead."""
+    import pets.control.mpc as mpc
+    from pets.planning.cem import Plan
+
+    def averaging(objective, mean, std, lower, upper, *, cfg, generator, warm):
+        candidates = torch.stack([torch.full_like(mean, 0.6), torch.full_like(mean, -0.6)])
+        objective(candidates)
+        return Plan(candidates.mean(0), None)
+
+    monkeypatch.setitem(mpc.OPTIMIZERS, "cem", averaging)
+    task = Task("away", "none", lambda o, a, n: -(a**2).sum(-1), constraints=((0, 0.25, None),))
+    cfg = PlannerConfig(optimizer="cem", horizon=3, propagation="ts_inf", particles=1, chance_constraint=True)
+    agent = MPCAgent(SquaredPush(), task, cfg, np.array([-1.0]), np.array([1.0]), torch.Generator().manual_seed(0))
+    plan = agent.plan(np.zeros(1))
+    assert torch.allclose(plan.abs(), torch.full_like(plan, 0.6))
+    cfg_free = PlannerConfig(optimizer="cem", horizon=3, propagation="ts_inf", particles=1)
+    free = MPCAgent(SquaredPush(), task, cfg_free, np.array([-1.0]), np.array([1.0]), torch.Generator().manual_seed(0))
+    assert torch.equal(free.plan(np.zeros(1)), torch.zeros(3, 1))  # without the constraint: the mean, as returned

@@ -12,7 +12,7 @@ from torch import Tensor
 from pets.config import PlannerConfig
 from pets.models.base import DynamicsModel
 from pets.planning import OPTIMIZERS
-from pets.planning.chance import feasibility_first_scores
+from pets.planning.chance import feasibility_first_scores, is_feasible
 from pets.planning.propagation import rollout_outcomes
 from pets.tasks import Task
 
@@ -77,14 +77,23 @@ class MPCAgent:
         also keeps the final elites, shifted, for the next step)."""
         cfg = self.cfg
         score = self.objective(obs)
+        best: dict[str, Tensor] = {}  # under a chance constraint: the best candidate scored
 
         def objective(candidates: Tensor) -> Tensor:
             self.candidates_evaluated += len(candidates)
-            return score(candidates)
+            scores = score(candidates)
+            if cfg.chance_constraint and len(scores) and (not best or scores.max() > best["score"]):
+                best["score"], best["sequence"] = scores.max(), candidates[scores.argmax()].clone()
+            return scores
 
         plan = OPTIMIZERS[cfg.optimizer](objective, self.mean, self.initial_std, self.lower, self.upper, cfg=cfg,
                                          generator=self.generator, warm=self.previous_elites)
         self.previous_elites = None if plan.warm is None else self._shift(plan.warm)
+        if cfg.chance_constraint and best and is_feasible(best["score"]):
+            # CEM's elite mean and MPPI's weighted sequence are never scored themselves, and an
+            # average of safe plans need not be safe: execute it only if it is feasible too.
+            if not is_feasible(objective(plan.solution[None])[0]):
+                return best["sequence"]
         return plan.solution
 
     def _shift(self, sequences: Tensor) -> Tensor:

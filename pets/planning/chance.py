@@ -30,6 +30,11 @@ for up to 5000 particles, the return only among equal probabilities. float64 res
 return to ~1e-3 at the score's magnitude."""
 
 
+def is_feasible(score: Tensor) -> Tensor:
+    """Whether a score of ``feasibility_first_scores`` is a feasible candidate's."""
+    return score > -INFEASIBLE_OFFSET / 2
+
+
 def feasibility_first_scores(returns: Tensor, violation: Tensor, delta: float) -> Tensor:
     """Scores ``[n]`` (float64) in the order: feasible candidates (``violation <= delta``) by
     return, then infeasible ones by violation probability ascending, ties by return.
