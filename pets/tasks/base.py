@@ -1,0 +1,79 @@
+"""What a task is: a gymnasium id with its kwargs, and the pure, batched functions the models
+and planners need (reward, termination, preprocessing), plus what PILCO, the safe planners and
+the structured models read of it (angles, the saturating cost, constraints, positions)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import torch
+
+from pets.constraints import BoxConstraint, box_violated, box_violation, check_constraints
+
+Tensor = torch.Tensor
+RewardFn = Callable[[Tensor, Tensor, Tensor], Tensor]
+"""(obs [N, obs_dim], action [N, act_dim], next_obs [N, obs_dim]) -> reward [N]."""
+TerminationFn = Callable[[Tensor, Tensor, Tensor], Tensor]
+"""(obs [N, obs_dim], action [N, act_dim], next_obs [N, obs_dim]) -> done [N] (bool)."""
+
+
+class UnsupportedTaskError(ValueError):
+    """A task PETS cannot run: an unknown id, a discrete action space, a non-vector observation."""
+
+
+@dataclass(frozen=True)
+class Task:
+    name: str
+    env_id: str
+    reward_fn: RewardFn | None
+    """None: the dynamics model learns the reward."""
+    termination_fn: TerminationFn | None = None
+    """None: the task never terminates (planning then skips the bookkeeping)."""
+    obs_preprocess: Callable[[Tensor], Tensor] = lambda obs: obs
+    """obs [..., obs_dim] -> network input features [..., feature_dim]."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    angles: tuple[int, ...] = ()
+    """Observation entries that are angles (moment matching augments the state with their sin and cos)."""
+    saturating_cost: tuple[Tensor, Tensor] | None = None
+    """PILCO's cost ``1 - exp(-(z - t)^T W (z - t) / 2)`` as ``(t, W)`` over the state augmented
+    by sin, cos of ``angles`` (``[obs, sin, cos]``); None: the task has no analytic cost."""
+    start_distribution: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    """The env's start state as (mean, std) per observation entry, where it is known (PILCO's
+    policy search starts from it); None: estimated from the trials' first observations."""
+    positions: tuple[int, ...] = ()
+    """Observation entries that are generalised positions ``q`` (m or rad), for models with
+    mechanical structure (``pets.models.vin``); empty: the task declares none."""
+    velocities: tuple[int, ...] = ()
+    """The entries of their time derivatives ``q_dot``, in the order of ``positions``. Which
+    positions are angles comes from ``angles``."""
+    static_obs: tuple[int, ...] = ()
+    """Observation entries constant within an episode (a goal): not predicted, kept as they are."""
+    wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
+    """Applied in order after ``gym.make`` (e.g. to flatten dict observations)."""
+    constraints: tuple[BoxConstraint, ...] = ()
+    """Box constraints ``(obs index, lower or None, upper or None)`` on the state (``pets.constraints``);
+    the env of a constrained task ends a trial on a violation and reports ``info["violation"]``."""
+    reward_after_termination: float = 0.0
+    """Reward the planner counts for each step of the horizon after a predicted termination. 0
+    suits rewards for staying alive; a cost task that ends on a violation sets its worst reward,
+    so that ending the trial early is no way out of the cost."""
+
+    def __post_init__(self):
+        check_constraints(self.constraints)
+
+    def violation(self, obs: Tensor) -> Tensor:
+        """How far ``obs [..., obs_dim]`` lies outside the constraints ``[...]`` (0 inside)."""
+        return box_violation(obs, self.constraints)
+
+    def violated(self, obs: Tensor) -> Tensor:
+        """Whether ``obs [..., obs_dim]`` breaks a constraint, bool ``[...]``."""
+        return box_violated(obs, self.constraints)
+
+    def make_env(self, **kwargs: Any) -> gym.Env:
+        env = gym.make(self.env_id, **(self.env_kwargs | kwargs))
+        for wrapper in self.wrappers:
+            env = wrapper(env)
+        return env

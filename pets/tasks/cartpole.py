@@ -1,0 +1,107 @@
+"""The cart-pole tasks: this package's swing-up (Chua et al.'s task), the same at PILCO's 0.1 s
+control period, the PILCO reference cart-pole and its wall (Kamthe & Deisenroth, 2018)."""
+
+from __future__ import annotations
+
+import torch
+
+from pets.constraints import BoxConstraint, violation_termination
+from pets.envs import CARTPOLE_PILCO_ID, CARTPOLE_SWINGUP_ID
+from pets.tasks.base import Task, Tensor
+
+# --- cart-pole swing-up ----------------------------------------------------------------------
+CARTPOLE_POLE_LENGTH = 0.6  # m; must match pets/envs/cartpole_swingup.xml
+CARTPOLE_ACTION_COST = 0.01
+
+
+def swingup_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """exp(-|tip - (0, l)|^2 / l^2) - 0.01 |a|^2 on ``next_obs [N, 4]``, ``action [N, 1]``."""
+    x, theta = next_obs[..., 0], next_obs[..., 1]
+    tip_x = x - CARTPOLE_POLE_LENGTH * torch.sin(theta)
+    tip_z = -CARTPOLE_POLE_LENGTH * torch.cos(theta)
+    distance_sq = tip_x**2 + (tip_z - CARTPOLE_POLE_LENGTH) ** 2
+    return torch.exp(-distance_sq / CARTPOLE_POLE_LENGTH**2) - CARTPOLE_ACTION_COST * (
+        action**2
+    ).sum(-1)
+
+
+def cartpole_preprocess(obs: Tensor) -> Tensor:
+    """[x, theta, x_dot, theta_dot] -> [sin theta, cos theta, x, x_dot, theta_dot]."""
+    theta = obs[..., 1:2]
+    return torch.cat([torch.sin(theta), torch.cos(theta), obs[..., :1], obs[..., 2:]], dim=-1)
+
+
+# --- the PILCO cart-pole ----------------------------------------------------------------------
+PILCO_POLE_LENGTH, PILCO_COST_WIDTH = 0.5, 0.25  # m; must match pets/envs/cartpole_pilco.*
+PILCO_WALL = -0.7  # m; Kamthe & Deisenroth's wall: the cart stays at x >= -0.7 (passed to the env)
+PILCO_WALL_CONSTRAINTS: tuple[BoxConstraint, ...] = ((0, PILCO_WALL, None),)
+
+
+def pilco_cartpole_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """Minus PILCO's saturating cost of the tip's distance from upright, on ``next_obs [N, 4]``."""
+    x, theta = next_obs[..., 0], next_obs[..., 1]
+    dx = x - PILCO_POLE_LENGTH * torch.sin(theta)
+    dz = -PILCO_POLE_LENGTH * torch.cos(theta) - PILCO_POLE_LENGTH
+    return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * PILCO_COST_WIDTH**2)))
+
+
+def _tip_cost(pole_length: float, width: float) -> tuple[Tensor, Tensor]:
+    """(t, W) on ``z = [x, theta, x_dot, theta_dot, sin theta, cos theta]``: the tip is ``C z``
+    with ``C = [[1, 0, 0, 0, -l, 0], [0, 0, 0, 0, 0, -l]]`` and ``C t = (0, l)`` (upright)."""
+    C = torch.zeros(2, 6, dtype=torch.float64)
+    C[0, 0], C[0, 4], C[1, 5] = 1.0, -pole_length, -pole_length
+    target = torch.tensor([0.0, torch.pi, 0.0, 0.0, 0.0, -1.0], dtype=torch.float64)
+    return target, C.T @ C / width**2
+
+
+TASKS: dict[str, Task] = {
+    "cartpole_swingup": Task(
+        name="cartpole_swingup",
+        env_id=CARTPOLE_SWINGUP_ID,
+        reward_fn=swingup_reward,
+        obs_preprocess=cartpole_preprocess,
+        angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
+        saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
+    ),
+    # The same swing-up at PILCO's control period of 0.1 s (5 physics steps of 0.02 s, not 2).
+    "cartpole_swingup_10hz": Task(
+        name="cartpole_swingup_10hz",
+        env_id=CARTPOLE_SWINGUP_ID,
+        env_kwargs={"frame_skip": 5},
+        reward_fn=swingup_reward,
+        obs_preprocess=cartpole_preprocess,
+        angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
+        saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
+        start_distribution=((0.0,) * 4, (0.1,) * 4),
+    ),
+    "cartpole_pilco": Task(
+        name="cartpole_pilco",
+        env_id=CARTPOLE_PILCO_ID,
+        reward_fn=pilco_cartpole_reward,
+        obs_preprocess=cartpole_preprocess,
+        angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
+        saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
+        start_distribution=((0.0,) * 4, (0.1,) * 4),
+    ),
+    "cartpole_pilco_wall": Task(  # the same env with the wall on: crossing it ends the trial
+        name="cartpole_pilco_wall",
+        env_id=CARTPOLE_PILCO_ID,
+        reward_fn=pilco_cartpole_reward,
+        termination_fn=violation_termination(PILCO_WALL_CONSTRAINTS),
+        obs_preprocess=cartpole_preprocess,
+        env_kwargs={"wall": PILCO_WALL},
+        angles=(1,),
+        positions=(0, 1),
+        velocities=(2, 3),
+        saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
+        start_distribution=((0.0,) * 4, (0.1,) * 4),
+        constraints=PILCO_WALL_CONSTRAINTS,
+        reward_after_termination=-1.0,  # the cost's maximum: hitting the wall is no escape
+    ),
+}
