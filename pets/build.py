@@ -19,6 +19,7 @@ import torch
 
 from pets.buffer import ReplayBuffer
 from pets.config import Config, ConfigError
+from pets.control.gp_mpc import GPMPCAgent
 from pets.control.mpc import MPCAgent
 from pets.control.pilco import PILCOAgent
 from pets.control.random import RandomAgent
@@ -34,7 +35,7 @@ from pets.video import choose_offscreen_backend, make_render_env
 class Parts:
     env: gym.Env
     model: DynamicsModel
-    agent: MPCAgent | PILCOAgent
+    agent: MPCAgent | PILCOAgent | GPMPCAgent
     random_agent: RandomAgent
     buffer: ReplayBuffer
     device: torch.device
@@ -127,14 +128,16 @@ def _build_on(cfg: Config, task: Task, env: gym.Env, device: torch.device, recor
     fit_rng = np.random.default_rng([cfg.seed, 1])
     random_agent = RandomAgent(space.low, space.high, np.random.default_rng([cfg.seed, 2]))
     planner_generator = torch.Generator(device).manual_seed(cfg.seed)
+    if cfg.controller in ("pilco", "gp_mpc") and (task.saturating_cost is None or task.reward_fn is None):
+        raise UnsupportedTaskError(f"task {task.name!r} has no analytic saturating cost: {cfg.controller} needs one "
+                                   "(pets.tasks.Task.saturating_cost)")
     if cfg.controller == "pilco":
-        if task.saturating_cost is None or task.reward_fn is None:
-            raise UnsupportedTaskError(f"task {task.name!r} has no analytic saturating cost: PILCO needs one "
-                                       "(pets.tasks.Task.saturating_cost)")
         if not np.allclose(space.low, -space.high):
             raise UnsupportedTaskError(f"task {task.name!r}: PILCO's squashed policy needs symmetric action bounds")
         agent = PILCOAgent(model, task, cfg.pilco, space.low, space.high, max_steps,
                            torch.Generator().manual_seed(cfg.seed))
+    elif cfg.controller == "gp_mpc":
+        agent = GPMPCAgent(model, task, cfg.gp_mpc, space.low, space.high)
     else:
         agent = MPCAgent(model, task, cfg.planner, space.low, space.high, planner_generator)
     threads = ThreadBudget(cfg.threads)  # this run's share of the cores, kept up to date

@@ -160,6 +160,24 @@ class PilcoConfig:
 
 
 @dataclass(frozen=True)
+class GPMPCConfig:
+    horizon: int = 15
+    """Planning horizon in env steps (1.5 s on the PILCO cart-pole's 0.1 s control period)."""
+    variant: str = "var"
+    """var (GP-MPC-Var: chance constraints on the predicted Gaussians), mean (GP-MPC-Mean: the
+    same moments, the constraints on the predicted means) or zero_var (certainty-equivalent:
+    the GP's mean propagated as a point, cost and constraints at it); pets/control/gp_mpc.py."""
+    delta: float = 0.05
+    """variant var: each predicted state keeps inside the task's box with probability at least 1 - delta."""
+    constrained: bool = True
+    """Impose the task's state constraints (false: GP-MPC on the cost alone)."""
+    iterations: int = 20
+    """SLSQP iterations per control step at most."""
+    tolerance: float = 1e-6
+    """SLSQP's tolerance on the cost (scipy's ftol)."""
+
+
+@dataclass(frozen=True)
 class Config:
     task: str = "cartpole_swingup"
     """A built-in task (pets.tasks.TASKS) or any gymnasium id with a continuous action space."""
@@ -189,10 +207,12 @@ class Config:
     progress: bool = True
     """A progress bar over trials and steps on the terminal (off when stderr is not a terminal)."""
     controller: str = "mpc"
-    """mpc (planning on the model every step: PETS and its kin) or pilco (policy search on a GP)."""
+    """mpc (planning on the model every step: PETS and its kin), pilco (policy search on a GP) or
+    gp_mpc (MPC through the GP's moment-matched predictions, under the task's state constraints)."""
     model: ModelConfig = field(default_factory=ModelConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     pilco: PilcoConfig = field(default_factory=PilcoConfig)
+    gp_mpc: GPMPCConfig = field(default_factory=GPMPCConfig)
 
 
 def _check(condition: bool, key: str, message: str) -> None:
@@ -222,9 +242,17 @@ def validate(cfg: Config) -> Config:
     from pets.planning.propagation import PROPAGATIONS
 
     _check(m.type in MODELS, "model.type", f"must be one of {tuple(MODELS)}, got {m.type!r}")
-    _check(cfg.controller in ("mpc", "pilco"), "controller", f"must be mpc or pilco, got {cfg.controller!r}")
-    _check(cfg.controller != "pilco" or m.type == "GP", "controller",
-           f"pilco propagates moments through a GP: it needs model.type=GP, got {m.type!r}")
+    _check(cfg.controller in ("mpc", "pilco", "gp_mpc"), "controller",
+           f"must be mpc, pilco or gp_mpc, got {cfg.controller!r}")
+    _check(cfg.controller not in ("pilco", "gp_mpc") or m.type == "GP", "controller",
+           f"{cfg.controller} propagates moments through a GP: it needs model.type=GP, got {m.type!r}")
+    g = cfg.gp_mpc
+    _check(g.variant in ("var", "mean", "zero_var"), "gp_mpc.variant",
+           f"must be var, mean or zero_var, got {g.variant!r}")
+    _check(0.0 < g.delta < 0.5, "gp_mpc.delta", f"must be in (0, 0.5), got {g.delta}")
+    _check(g.horizon >= 1, "gp_mpc.horizon", f"must be at least 1, got {g.horizon}")
+    _check(g.iterations >= 1, "gp_mpc.iterations", f"must be at least 1, got {g.iterations}")
+    _check(g.tolerance > 0, "gp_mpc.tolerance", f"must be positive, got {g.tolerance}")
     _check(cfg.pilco.policy in ("rbf", "linear"), "pilco.policy", f"must be rbf or linear, got {cfg.pilco.policy!r}")
     _check(cfg.pilco.centres >= 1, "pilco.centres", f"must be at least 1, got {cfg.pilco.centres}")
     _check(cfg.pilco.iterations >= 1, "pilco.iterations", f"must be at least 1, got {cfg.pilco.iterations}")

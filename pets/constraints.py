@@ -5,11 +5,15 @@ A task declares its constraints as ``(index, lower, upper)`` triples: observatio
 ``index`` must stay in ``[lower, upper]``, an open side given as None. A state's violation is
 how far it lies outside the box, summed over the constraints, in the entries' own units (0
 inside); it is violated where that is positive, so the bounds themselves are allowed.
+
+For a Gaussian state (GP-MPC), ``gaussian_box_margins`` turns the box into smooth inequalities
+``g >= 0`` on the mean and standard deviation: chance constraints, or constraints on the mean.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from statistics import NormalDist
 
 import torch
 from torch import Tensor
@@ -54,3 +58,32 @@ def violation_termination(constraints: Sequence[BoxConstraint]
     def terminated(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
         return box_violated(next_obs, constraints)
     return terminated
+
+
+def gaussian_box_margins(mean: Tensor, std: Tensor, constraints: Sequence[BoxConstraint],
+                         delta: float | None) -> Tensor:
+    """How far inside its bounds each constrained entry of ``x ~ N(mean, diag(std^2))`` keeps,
+    ``[..., C]`` (C: the bounds given, lower before upper per constraint, in ``constraints``'
+    order), in the entries' units; the constraint holds where every margin is ``>= 0``.
+
+    ``delta`` None: the margins of the mean, ``mean_i - l`` and ``u - mean_i``. Else chance
+    constraints, ``P(l <= x_i <= u) >= 1 - delta``, as ``mean_i - z std_i - l >= 0`` and
+    ``u - mean_i - z std_i >= 0``: with one bound, ``z`` is the normal quantile at ``1 - delta``
+    and the margin is 0 exactly where the probability is ``1 - delta``; with both, ``z`` is the
+    quantile at ``1 - delta / 2`` (each tail at most ``delta / 2``: the probability inside is at
+    least ``1 - delta``, a little more where one tail is negligible). Margins in the entries'
+    units, not probabilities, so that their gradients do not vanish far from the bound, where a
+    solver must be able to climb back. mean, std ``[..., obs_dim]``.
+    """
+    columns = []
+    for index, lower, upper in constraints:
+        if delta is None:
+            spread = torch.zeros_like(mean[..., index])
+        else:
+            tail = delta if lower is None or upper is None else delta / 2
+            spread = NormalDist().inv_cdf(1 - tail) * std[..., index]
+        if lower is not None:
+            columns.append(mean[..., index] - spread - lower)
+        if upper is not None:
+            columns.append(upper - mean[..., index] - spread)
+    return torch.stack(columns, -1) if columns else mean[..., :0]

@@ -33,16 +33,25 @@ class GaussianPolicy(Protocol):
 
 def propagate(state: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...]) -> Gaussian:
     """``N(m [D], S [D, D])`` -> the moment-matched distribution of the next state ``[D]``."""
-    D = len(state.mean)
     z = trig_augment(state.mean, state.cov, list(angles))
     action, cross_zu = policy.moments(z.mean, z.cov)
     joint_mean = torch.cat([z.mean, action.mean])
     joint_cov = torch.cat([torch.cat([z.cov, cross_zu], 1), torch.cat([cross_zu.T, action.cov], 1)], 0)
-    index = torch.tensor(gp_input_index(D, angles, len(action.mean)))
-    input_mean, input_cov = joint_mean[index], joint_cov[index][:, index]
+    return gp_step(state, Gaussian(joint_mean, joint_cov), gp, angles)
+
+
+def gp_step(state: Gaussian, joint: Gaussian, gp: ExactGP, angles: tuple[int, ...]) -> Gaussian:
+    """The GP's part of one step: from the state ``N(m [D], S [D, D])`` and the joint Gaussian of
+    ``[state, sin angles, cos angles, action]`` (``D + 2k + F``; whatever chose the action, a
+    policy or a planner) to the moment-matched next state ``[D]``."""
+    D = len(state.mean)
+    index = torch.tensor(gp_input_index(D, angles, len(joint.mean) - D - 2 * len(angles)))
+    input_mean, input_cov = joint.mean[index], joint.cov[index][:, index]
     delta = gp.moment_match(input_mean, input_cov)
+    # The jitter keeps the solve defined where the input has zero variance in some entries (a
+    # known state, a deterministic action): there cov[input, delta] is zero too, so it adds nothing.
     jitter = 1e-10 * torch.eye(len(index), dtype=input_cov.dtype)
-    cross = joint_cov[:D][:, index] @ torch.linalg.solve(input_cov + jitter, delta.input_output)  # cov[x, delta]
+    cross = joint.cov[:D][:, index] @ torch.linalg.solve(input_cov + jitter, delta.input_output)  # cov[x, delta]
     next_cov = state.cov + delta.covariance + cross + cross.T
     return Gaussian(state.mean + delta.mean, 0.5 * (next_cov + next_cov.T))
 

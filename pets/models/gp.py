@@ -122,46 +122,58 @@ class PairSecondMoments(torch.autograd.Function):
     """``s_p = beta_a^T Q_p beta_b - [p < E] tr(inverse_p Q_p)`` with ``Q_p = exp(left_p right_p^T)``
     ``[n, n]``, for output pairs ``p`` (the E diagonal pairs first).
 
-    Autograd would keep every step's ``Q`` (``[P, n, n]`` float64, 7 MB at n = 300 and 4 outputs)
-    until the backward pass of the whole horizon; here the backward pass recomputes ``Q`` from
-    the small factors (one matrix product and one exp), so a step keeps ``[P, n, D + 2]`` and
-    the memory of policy search no longer grows with the horizon. Not twice differentiable."""
+    Each ``s_p`` is a scalar, so its gradient with respect to the small factors is one fixed
+    ``[n, D + 2]`` matrix per pair (and ``[n]`` vectors for the betas): the forward pass forms
+    them while ``Q`` is at hand (where ``differentiable``) and keeps only those. Autograd would
+    keep every step's ``Q`` (``[P, n, n]`` float64, 7 MB at n = 300 and 4 outputs) until the
+    backward pass of the whole horizon; here a step keeps ``[P, n, D + 2]``, and a backward pass
+    is a few scalings, cheap enough to run once per row of a Jacobian (GP-MPC's constraints).
+    Only the gradient with respect to ``inverse`` (rarely wanted) recomputes ``Q``. Not twice
+    differentiable."""
 
     @staticmethod
     def _q(left: Tensor, right: Tensor) -> Tensor:
         shape = (left.shape[0], left.shape[1], right.shape[1])
         return torch.bmm(left, right.transpose(1, 2), out=_workspace("Q", shape, left)).exp_()
 
+    generate_vmap_rule = True  # the backward pass under vmap: a Jacobian's rows in one batched pass
+
     @staticmethod
-    def forward(ctx, left: Tensor, right: Tensor, beta_first: Tensor, beta_second: Tensor,
-                inverse: Tensor | None) -> Tensor:
+    def forward(left: Tensor, right: Tensor, beta_first: Tensor, beta_second: Tensor,
+                inverse: Tensor | None, differentiable: bool) -> tuple[Tensor, ...]:
         Q = PairSecondMoments._q(left, right)
-        pair_second = (torch.bmm(Q, beta_second[..., None])[..., 0] * beta_first).sum(-1)
+        q_beta_second = torch.bmm(Q, beta_second[..., None])[..., 0]  # [P, n]
+        pair_second = (q_beta_second * beta_first).sum(-1)
         if inverse is not None:
             E = len(inverse)
             pair_second[:E] -= torch.einsum("aij,aij->a", inverse, Q[:E])
-        ctx.save_for_backward(left, right, beta_first, beta_second, inverse)
-        return pair_second
+        if differentiable:
+            q_beta_first = torch.bmm(Q.transpose(1, 2), beta_first[..., None])[..., 0]
+            # d s / d log Q = W * Q with W = beta_a beta_b^T (- inverse on the diagonal pairs).
+            weights = torch.mul(beta_first[:, :, None], beta_second[:, None, :], out=_workspace("W", Q.shape, Q))
+            if inverse is not None:
+                weights[:E].sub_(inverse)
+            weights.mul_(Q)
+            return pair_second, torch.bmm(weights, right), torch.bmm(weights.transpose(1, 2), left), q_beta_second, \
+                q_beta_first
+        return (pair_second,)
 
     @staticmethod
-    @torch.autograd.function.once_differentiable
-    def backward(ctx, grad: Tensor):
-        left, right, beta_first, beta_second, inverse = ctx.saved_tensors
-        Q = PairSecondMoments._q(left, right)  # recomputed
-        grad_beta_first = grad[:, None] * torch.bmm(Q, beta_second[..., None])[..., 0]
-        grad_beta_second = grad[:, None] * torch.bmm(Q.transpose(1, 2), beta_first[..., None])[..., 0]
-        # d s / d log Q = W * Q with W = grad * beta_a beta_b^T (- grad * inverse on the diagonal pairs).
-        weights = torch.mul(beta_first[:, :, None], beta_second[:, None, :], out=_workspace("W", Q.shape, Q))
-        weights.mul_(grad[:, None, None])
+    def setup_context(ctx, inputs, output) -> None:
+        left, right, _, _, inverse, differentiable = inputs
+        if differentiable:
+            ctx.save_for_backward(*output[1:], left, right, inverse)
+        ctx.mark_non_differentiable(*output[1:])
+
+    @staticmethod
+    def backward(ctx, grad: Tensor, *unused: Tensor):
+        d_left, d_right, d_beta_first, d_beta_second, left, right, inverse = ctx.saved_tensors
         grad_inverse = None
-        if inverse is not None:
+        if inverse is not None and ctx.needs_input_grad[4]:
             E = len(inverse)
-            weights[:E].addcmul_(inverse, grad[:E, None, None], value=-1.0)
-            if ctx.needs_input_grad[4]:
-                grad_inverse = -grad[:E, None, None] * Q[:E]
-        weights.mul_(Q)
-        return (torch.bmm(weights, right), torch.bmm(weights.transpose(1, 2), left), grad_beta_first,
-                grad_beta_second, grad_inverse)
+            grad_inverse = -grad[:E, None, None] * PairSecondMoments._q(left, right)[:E]  # recomputed
+        return (grad[:, None, None] * d_left, grad[:, None, None] * d_right, grad[:, None] * d_beta_first,
+                grad[:, None] * d_beta_second, grad_inverse, None)
 
 
 def se_moments(inputs: Tensor, beta: Tensor, params: GPParameters, mean: Tensor, covariance: Tensor,
@@ -209,7 +221,9 @@ def se_moments(inputs: Tensor, beta: Tensor, params: GPParameters, mean: Tensor,
     ones = torch.ones_like(row)[..., None]
     left = torch.cat([uM, row[..., None], ones], -1)  # [P, n, D + 2]
     right = torch.cat([w, ones, column[..., None]], -1)
-    pair_second = PairSecondMoments.apply(left, right, beta[first], beta[second_of], inverse)  # [P]
+    differentiable = torch.is_grad_enabled() and any(
+        t is not None and t.requires_grad for t in (left, right, beta, inverse))
+    pair_second = PairSecondMoments.apply(left, right, beta[first], beta[second_of], inverse, differentiable)[0]  # [P]
     if inverse is not None:  # the model's own uncertainty: + s_a^2 - tr((K_a + n_a^2 I)^-1 Q_aa)
         pair_second = pair_second + torch.cat([signal_var, torch.zeros_like(pair_second[E:])])
     out_cov = pair_second[_pair_index(E)] - out_mean[:, None] * out_mean[None, :]
