@@ -1,0 +1,231 @@
+"""GP-MPC (pets/control/gp_mpc.py): the known-action step against Monte Carlo, the chance
+constraint against Monte Carlo, the plan's gradients against finite differences, SLSQP against
+a wall on a point mass, the in-trial posterior update, the solver's failures, and a run."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import train
+from pets.config import ConfigError, load_config
+from pets.constraints import gaussian_box_margins
+from pets.control.gp_mpc import GPMPCAgent, _Evaluations, plan_terms, predict_states, propagate_action, \
+    propagate_mean, solve_plan
+from pets.models.gp import ExactGP, GPParameters, fit_hyperparameters
+from pets.models.gp_dynamics import gp_inputs
+from pets.models.moments import Gaussian
+from pets.models.sparse_gp import SparseGP
+from pets.tasks import TASKS, Task
+
+CONFIGS = Path(__file__).parents[1] / "configs"
+ANGLES = (1,)  # state [position, angle], one action
+
+
+def params(lengths, signal, noise, outputs):
+    d = torch.float64
+    return GPParameters(torch.log(torch.tensor(lengths, dtype=d)).expand(outputs, -1).clone(),
+                        torch.log(torch.full((outputs,), signal, dtype=d)), torch.log(torch.full((outputs,), noise, dtype=d)))
+
+
+def swinging_gp(seed: int = 0) -> ExactGP:
+    """A GP on inputs [position, sin, cos, action] -> delta [2] of a smooth made-up system."""
+    g = torch.Generator().manual_seed(seed)
+    x = torch.randn(60, 2, generator=g, dtype=torch.float64)
+    u = torch.rand(60, 1, generator=g, dtype=torch.float64) * 2 - 1
+    delta = torch.cat([0.3 * u + 0.1 * torch.sin(x[:, 1:]), 0.4 * u - 0.2 * x[:, :1] * torch.cos(x[:, 1:])], 1)
+    return ExactGP(gp_inputs(x, u, ANGLES), delta, params([1.0] * 4, 0.5, 0.05, 2))
+
+
+def test_known_action_step_agrees_with_monte_carlo():
+    gp = swinging_gp()
+    state = Gaussian(torch.tensor([0.2, -0.5], dtype=torch.float64),
+                     torch.tensor([[0.04, 0.01], [0.01, 0.09]], dtype=torch.float64))
+    action = torch.tensor([0.6], dtype=torch.float64)
+    predicted = propagate_action(state, action, gp, ANGLES)
+    g = torch.Generator().manual_seed(1)
+    x = state.mean + torch.randn(100_000, 2, generator=g, dtype=torch.float64) @ torch.linalg.cholesky(state.cov).T
+    mean, var = gp.predict(gp_inputs(x, action.expand(len(x), 1), ANGLES))
+    noise = torch.exp(2 * gp.params.log_noise_std)
+    nxt = x + mean + torch.sqrt(var + noise) * torch.randn(mean.shape, generator=g, dtype=torch.float64)
+    centred = nxt - nxt.mean(0)
+    mc_cov = centred.T @ centred / len(nxt)
+    scale = mc_cov.diagonal().sqrt()
+    assert ((predicted.mean - nxt.mean(0)).abs() / scale).max() < 0.02
+    assert ((predicted.cov - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.03
+    # From a known state the step is the GP's prediction at the point; Zero-Var's is its mean.
+    point = Gaussian(state.mean, torch.zeros(2, 2, dtype=torch.float64))
+    at_point = propagate_action(point, action, gp, ANGLES)
+    mean, var = gp.predict(gp_inputs(state.mean, action, ANGLES)[None])
+    torch.testing.assert_close(at_point.mean, state.mean + mean[0])
+    torch.testing.assert_close(at_point.cov, torch.diag(var[0] + noise))
+    torch.testing.assert_close(propagate_mean(state.mean, action, gp, ANGLES), state.mean + mean[0])
+
+
+@pytest.mark.parametrize("lower, upper", [(-1.0, None), (None, 2.0), (-1.0, 2.0)])
+def test_chance_margins_hold_the_probability_they_promise(lower, upper):
+    delta, std = 0.05, torch.tensor([0.3], dtype=torch.float64)
+    box = ((0, lower, upper),)
+    g = torch.Generator().manual_seed(0)
+    # Where the tightest margin is exactly 0, the probability inside is 1 - delta (a two-sided
+    # box held symmetric around the mean: each tail delta / 2).
+    if upper is None:
+        mean = torch.tensor([lower + 1.6449 * 0.3], dtype=torch.float64)
+    elif lower is None:
+        mean = torch.tensor([upper - 1.6449 * 0.3], dtype=torch.float64)
+    else:
+        mean, std = torch.tensor([0.5], dtype=torch.float64), torch.tensor([1.5 / 1.9600], dtype=torch.float64)
+    margins = gaussian_box_margins(mean, std, box, delta)
+    assert margins.shape == (1 + (lower is not None and upper is not None),)
+    assert margins.min().abs() < 1e-3
+    samples = mean + std * torch.randn(400_000, generator=g, dtype=torch.float64)
+    low, high = -np.inf if lower is None else lower, np.inf if upper is None else upper
+    inside = ((samples >= low) & (samples <= high)).double().mean()
+    assert abs(float(inside) - (1 - delta)) < 0.002
+    # Further in: feasible margins and a higher probability; on the mean, the spread is ignored.
+    assert (gaussian_box_margins(mean, 0.5 * std, box, delta) > 0).all()
+    on_mean = [float(mean[0]) - lower] if lower is not None else []
+    on_mean += [upper - float(mean[0])] if upper is not None else []
+    torch.testing.assert_close(gaussian_box_margins(mean, std, box, None), torch.tensor(on_mean, dtype=torch.float64))
+
+
+def test_plan_gradients_agree_with_finite_differences():
+    task = TASKS["cartpole_pilco_wall"]
+    g = torch.Generator().manual_seed(3)
+    obs = torch.randn(50, 4, generator=g, dtype=torch.float64) * torch.tensor([0.3, 1.0, 1.0, 2.0], dtype=torch.float64)
+    u = torch.rand(50, 1, generator=g, dtype=torch.float64) * 20 - 10
+    delta = torch.cat([0.1 * obs[:, 2:] + 0.01 * u, 0.2 * torch.sin(obs[:, 1:2]) + 0.05 * u, 0.3 * u], 1)
+    gp = ExactGP(gp_inputs(obs, u, task.angles), delta, params([1.0, 2.0, 2.0, 1.0, 1.0, 8.0], 0.5, 0.05, 4))
+    start = torch.tensor([-0.4, 0.1, -0.5, 0.2], dtype=torch.float64)
+    for variant in ("var", "zero_var"):
+        def terms(actions):
+            return plan_terms(start, actions, gp, task, variant, 0.05)
+        evaluations = _Evaluations(terms, (4, 1))
+        x = np.array([-3.0, 1.0, 4.0, -2.0])
+        value, gradient = evaluations.objective(x)
+        jacobian = evaluations.constraint_jacobian(x)
+        assert jacobian.shape == (4, 4) and np.allclose(np.triu(jacobian, 1), 0)  # x_t depends on a_0 .. a_{t-1}
+        step = 1e-5
+        for i in range(4):
+            e = np.eye(4)[i] * step
+            with torch.no_grad():
+                up, down = (terms(torch.tensor(x + s, dtype=torch.float64).reshape(4, 1)) for s in (e, -e))
+            np.testing.assert_allclose(gradient[i], float(up[0] - down[0]) / (2 * step), rtol=1e-5, atol=1e-8)
+            np.testing.assert_allclose(jacobian[:, i], ((up[1] - down[1]) / (2 * step)).numpy(), rtol=1e-5, atol=1e-8)
+        assert np.isfinite(value)
+
+
+# --- a 1-D point mass x' = x + u, u in [-0.5, 0.5], a cost at x = -2 and a wall at x >= -1 ----
+POINT_MASS = Task(name="point_mass", env_id="none", reward_fn=None,
+                  saturating_cost=(torch.tensor([-2.0], dtype=torch.float64), torch.ones(1, 1, dtype=torch.float64)),
+                  constraints=((0, -1.0, None),))
+
+
+def point_mass_gp() -> ExactGP:
+    g = torch.Generator().manual_seed(0)
+    x = torch.rand(40, 1, generator=g, dtype=torch.float64) * 4 - 3
+    u = torch.rand(40, 1, generator=g, dtype=torch.float64) - 0.5
+    y = u + 0.05 * torch.randn(40, 1, generator=g, dtype=torch.float64)
+    fitted, _ = fit_hyperparameters(torch.cat([x, u], 1), y, steps=50)
+    return ExactGP(torch.cat([x, u], 1), y, fitted)
+
+
+def plan_point_mass(gp, variant, constrained=True):
+    start = torch.zeros(1, dtype=torch.float64)
+    result = solve_plan(lambda a: plan_terms(start, a, gp, POINT_MASS, variant, 0.05, constrained),
+                        np.zeros((6, 1)), np.array([-0.5]), np.array([0.5]), iterations=50, tolerance=1e-8)
+    with torch.no_grad():
+        means, covs = predict_states(start, torch.tensor(result.actions), gp, (), variant != "zero_var")
+    return result, means[:, 0].numpy(), covs[:, 0, 0].sqrt().numpy()
+
+
+def test_slsqp_stops_at_the_wall_and_the_chance_constraint_keeps_further_off():
+    gp = point_mass_gp()
+    free, free_mean, _ = plan_point_mass(gp, "var", constrained=False)
+    mean_only, mean_mean, _ = plan_point_mass(gp, "mean")
+    chance, chance_mean, chance_std = plan_point_mass(gp, "var")
+    zero_var, zero_mean, _ = plan_point_mass(gp, "zero_var")
+    for result in (free, mean_only, chance, zero_var):
+        assert not result.failed
+        assert (np.abs(result.actions) <= 0.5 + 1e-9).all()
+    assert free_mean.min() < -1.5  # the cost pulls the unconstrained plan across the wall
+    assert mean_mean.min() >= -1.0 - 1e-4 and mean_mean.min() < -0.98  # up to the wall, no further
+    assert zero_mean.min() >= -1.0 - 1e-4 and zero_mean.min() < -0.98
+    assert (chance_mean - 1.6449 * chance_std >= -1.0 - 1e-4).all()  # 95% on the safe side
+    assert chance_mean.min() > mean_mean.min() + 0.05  # more conservative than on the mean
+
+
+def test_solver_failures_fall_back_to_the_best_point_seen():
+    lower, upper = np.array([-1.0]), np.array([1.0])
+
+    def infeasible(actions):  # the constraint asks for a sum of 100 from actions in [-1, 1]
+        return actions.square().sum(), (actions.sum() - 100.0).reshape(1)
+    result = solve_plan(infeasible, np.zeros((3, 1)), lower, upper, iterations=20, tolerance=1e-8)
+    assert result.failed and np.allclose(result.actions, 1.0)  # the least infeasible point
+    calls = []
+
+    def breaks_down(actions):
+        calls.append(1)
+        if len(calls) > 2:
+            raise torch.linalg.LinAlgError("singular")
+        return (actions - 0.5).square().sum(), actions.new_zeros(0)
+    result = solve_plan(breaks_down, np.full((3, 1), 0.2), lower, upper, iterations=20, tolerance=1e-8)
+    assert result.failed and "LinAlgError" in result.message
+    assert np.allclose(result.actions, 0.2)  # the warm start: still the best evaluated point
+
+
+class _Model:
+    def __init__(self, gp):
+        self.gp = gp
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_a_new_transition_moves_the_posterior_and_keeps_the_hyperparameters(sparse):
+    gp = swinging_gp()
+    if sparse:
+        gp = SparseGP(gp.inputs, gp.targets, gp.inputs[::3], gp.params)
+    cfg = load_config(None, ["controller=gp_mpc", "model.type=GP", "task=cartpole_pilco_wall"]).gp_mpc
+    task = Task(name="toy", env_id="none", reward_fn=None, angles=ANGLES,
+                saturating_cost=(torch.zeros(4, dtype=torch.float64), torch.eye(4, dtype=torch.float64)))
+    agent = GPMPCAgent(_Model(gp), task, cfg, np.array([-1.0]), np.array([1.0]))
+    obs, action = np.array([2.5, 1.0]), np.array([0.9])  # away from the data (positions ~ N(0, 1))
+    target = np.array([0.8, -0.6])  # the observed state difference
+    point = gp_inputs(torch.tensor(obs), torch.tensor(action), ANGLES)[None]
+    before_mean, before_var = gp.predict(point)
+    agent.observe(obs, action, obs + target)
+    after_mean, after_var = agent.gp.predict(point)
+    assert ((after_mean[0].numpy() - target) ** 2 < (before_mean[0].numpy() - target) ** 2).all()
+    assert (after_var < before_var).all()
+    for old, new in zip(gp.params, agent.gp.params):
+        torch.testing.assert_close(old, new)
+    data = agent.gp.data[0] if sparse else agent.gp.inputs
+    assert len(data) == 61
+    if sparse:
+        torch.testing.assert_close(agent.gp.inputs, gp.inputs)  # the inducing inputs kept
+    assert agent.model.gp is gp  # the fitted model is untouched; the next episode starts from it
+    agent.reset()
+    assert agent.gp is gp
+
+
+def test_gp_mpc_config_is_validated():
+    with pytest.raises(ConfigError, match="'controller'.*model.type=GP"):
+        load_config(None, ["controller=gp_mpc"])
+    with pytest.raises(ConfigError, match="'gp_mpc.variant'"):
+        load_config(None, ["controller=gp_mpc", "model.type=GP", "gp_mpc.variant=chance"])
+    with pytest.raises(ConfigError, match="'gp_mpc.delta'"):
+        load_config(None, ["controller=gp_mpc", "model.type=GP", "gp_mpc.delta=0.6"])
+    cfg = load_config(CONFIGS / "cartpole_pilco_wall_gpmpc.yaml")
+    assert cfg.controller == "gp_mpc" and cfg.gp_mpc.variant == "var" and cfg.task == "cartpole_pilco_wall"
+
+
+def test_a_tiny_gp_mpc_run_on_the_wall_completes(tmp_path):
+    assert train.main(["--config", str(CONFIGS / "cartpole_pilco_wall_gpmpc.yaml"), f"run_dir={tmp_path}",
+                       "trials=1", "trial_length=6", "gp_mpc.horizon=3", "gp_mpc.iterations=3",
+                       "model.gp_iterations=10", "tensorboard=false", "progress=false"]) == 0
+    (run_dir,) = tmp_path.iterdir()
+    rows = [json.loads(line) for line in (run_dir / "trials.jsonl").read_text().splitlines()]
+    assert [r["trial"] for r in rows] == [0, 1]
+    assert "eval/violation" in rows[1] and "gp_mpc/solver_failures" in rows[1]
+    assert 1 <= rows[1]["eval/steps"] <= 6
