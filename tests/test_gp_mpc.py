@@ -12,8 +12,15 @@ import torch
 import train
 from pets.config import ConfigError, load_config
 from pets.constraints import gaussian_box_margins
-from pets.control.gp_mpc import GPMPCAgent, _Evaluations, plan_terms, predict_states, propagate_action, \
-    propagate_mean, solve_plan
+from pets.control.gp_mpc import (
+    GPMPCAgent,
+    _Evaluations,
+    plan_terms,
+    predict_states,
+    propagate_action,
+    propagate_mean,
+    solve_plan,
+)
 from pets.models.gp import ExactGP, GPParameters, fit_hyperparameters
 from pets.models.gp_dynamics import gp_inputs
 from pets.models.moments import Gaussian
@@ -27,7 +34,8 @@ ANGLES = (1,)  # state [position, angle], one action
 def params(lengths, signal, noise, outputs):
     d = torch.float64
     return GPParameters(torch.log(torch.tensor(lengths, dtype=d)).expand(outputs, -1).clone(),
-                        torch.log(torch.full((outputs,), signal, dtype=d)), torch.log(torch.full((outputs,), noise, dtype=d)))
+                        torch.log(torch.full((outputs,), signal, dtype=d)),
+                        torch.log(torch.full((outputs,), noise, dtype=d)))
 
 
 def swinging_gp(seed: int = 0) -> ExactGP:
@@ -100,7 +108,7 @@ def test_plan_gradients_agree_with_finite_differences():
     gp = ExactGP(gp_inputs(obs, u, task.angles), delta, params([1.0, 2.0, 2.0, 1.0, 1.0, 8.0], 0.5, 0.05, 4))
     start = torch.tensor([-0.4, 0.1, -0.5, 0.2], dtype=torch.float64)
     for variant in ("var", "zero_var"):
-        def terms(actions):
+        def terms(actions, variant=variant):
             return plan_terms(start, actions, gp, task, variant, 0.05)
         evaluations = _Evaluations(terms, (4, 1))
         x = np.array([-3.0, 1.0, 4.0, -2.0])

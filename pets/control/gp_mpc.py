@@ -138,7 +138,8 @@ class _Evaluations:
         self._at(x)
         if self.jacobian is None:
             rows = torch.eye(len(self.margins), dtype=self.margins.dtype)  # every row in one batched pass
-            jacobian = torch.autograd.grad(self.margins, self.actions, rows, retain_graph=True, is_grads_batched=True)[0]
+            jacobian = torch.autograd.grad(self.margins, self.actions, rows, retain_graph=True,
+                                           is_grads_batched=True)[0]
             self.jacobian = jacobian.reshape(len(rows), -1).numpy()
         return self.jacobian
 
