@@ -173,8 +173,9 @@ class GPMPCConfig:
     """Impose the task's state constraints (false: GP-MPC on the cost alone)."""
     iterations: int = 20
     """SLSQP iterations per control step at most."""
-    tolerance: float = 1e-6
-    """SLSQP's tolerance on the cost (scipy's ftol)."""
+    tolerance: float = 1e-9
+    """SLSQP's tolerance on the cost (scipy's ftol, absolute): far from the target the saturating
+    cost is flat (its gradient ~1e-5 with the pole hanging), and at 1e-6 SLSQP stops at once."""
 
 
 @dataclass(frozen=True)

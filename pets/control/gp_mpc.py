@@ -41,6 +41,8 @@ from pets.models.sparse_gp import SparseGP
 from pets.tasks import Task
 
 VARIANTS = ("var", "mean", "zero_var")
+SLSQP_ITERATION_LIMIT = 9
+"""scipy's SLSQP exit mode for "Iteration limit reached"."""
 FEASIBILITY_TOLERANCE = 1e-4
 """A plan whose smallest constraint margin is above minus this (entries' units) counts as feasible."""
 
@@ -148,8 +150,12 @@ class PlanResult(NamedTuple):
     actions: np.ndarray
     """``[H, F]``: the plan to apply (its first action) and to warm-start from."""
     failed: bool
-    """SLSQP did not succeed, ended infeasible or broke down: ``actions`` is the best point seen."""
+    """SLSQP broke down (a failed line search, incompatible constraints, a non-finite
+    prediction) or ended on an infeasible point: ``actions`` is the best point seen. Running
+    out of iterations on a feasible point is not a failure (``iteration_limit``)."""
     iterations: int
+    iteration_limit: bool
+    """SLSQP used up its iterations (the best point seen is applied)."""
     evaluations: int
     """Points at which the cost and constraints were evaluated (forward passes)."""
     message: str
@@ -175,14 +181,19 @@ def solve_plan(terms: Callable[[Tensor], tuple[Tensor, Tensor]], warm: np.ndarra
     except (ArithmeticError, ValueError, RuntimeError) as error:  # torch's LinAlgError is a RuntimeError
         best = evaluations.best
         actions = x0 if best is None else best[2]
-        return PlanResult(actions.reshape(shape), True, 0, evaluations.evaluations, f"{type(error).__name__}: {error}")
+        return PlanResult(actions.reshape(shape), True, 0, False, evaluations.evaluations,
+                          f"{type(error).__name__}: {error}")
     x = np.clip(result.x, bounds.lb, bounds.ub)
     margins = evaluations.constraints(x)
     feasible = not len(margins) or margins.min() >= -FEASIBILITY_TOLERANCE
     if result.success and feasible:
-        return PlanResult(x.reshape(shape), False, result.nit, evaluations.evaluations, result.message)
-    return PlanResult(evaluations.best[2].reshape(shape), True, result.nit, evaluations.evaluations,
-                      result.message if feasible else "infeasible")
+        return PlanResult(x.reshape(shape), False, result.nit, False, evaluations.evaluations, result.message)
+    # Out of iterations on a feasible point is the budget of real-time MPC, not a failure; the
+    # best point seen is applied either way.
+    budget = result.status == SLSQP_ITERATION_LIMIT and evaluations.best[0]
+    return PlanResult(evaluations.best[2].reshape(shape), not budget, result.nit,
+                      result.status == SLSQP_ITERATION_LIMIT, evaluations.evaluations,
+                      result.message if feasible else f"infeasible ({result.message})")
 
 
 class GPMPCAgent:
@@ -203,7 +214,7 @@ class GPMPCAgent:
         self.gp: ExactGP | None = getattr(self.model, "gp", None)
         self.plan = np.tile(self.middle, (self.cfg.horizon, 1))
         self.previous: tuple[np.ndarray, np.ndarray] | None = None  # (obs, action) awaiting its outcome
-        self.episode = {"failures": 0, "steps": 0, "iterations": 0, "solve_s": 0.0}
+        self.episode = {"failures": 0, "iteration_limits": 0, "steps": 0, "iterations": 0, "solve_s": 0.0}
 
     def update(self, data) -> dict[str, float]:
         """Nothing to search between trials: the plan is made afresh on the fitted GP at every step."""
@@ -239,6 +250,7 @@ class GPMPCAgent:
         self.episode["steps"] += 1
         self.episode["iterations"] += result.iterations
         self.episode["failures"] += result.failed
+        self.episode["iteration_limits"] += result.iteration_limit
         self.failures_total += result.failed
         self.plan = np.concatenate([result.actions[1:], result.actions[-1:]])  # the warm start of the next step
         action = result.actions[0].copy()
@@ -246,11 +258,13 @@ class GPMPCAgent:
         return action
 
     def episode_report(self, observed: np.ndarray) -> tuple[dict[str, float], dict[str, Any]]:
-        """After a trial: the solver's failures (SLSQP did not converge, or ended infeasible, and
-        the best point seen was applied), its mean iterations and seconds per step."""
+        """After a trial: the solver's failures (SLSQP broke down or ended infeasible, and the
+        best point seen was applied), the steps that used up the iterations, the mean
+        iterations and seconds per step."""
         steps = max(self.episode["steps"], 1)
         return {"gp_mpc/solver_failures": float(self.episode["failures"]),
                 "gp_mpc/solver_failures_total": float(self.failures_total),
+                "gp_mpc/iteration_limits": float(self.episode["iteration_limits"]),
                 "gp_mpc/iterations_mean": self.episode["iterations"] / steps,
                 "gp_mpc/solve_s_per_step": self.episode["solve_s"] / steps}, {}
 
