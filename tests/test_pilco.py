@@ -63,7 +63,7 @@ def test_one_step_with_a_linear_policy_agrees_with_monte_carlo():
 def test_one_step_with_an_rbf_policy_agrees_with_monte_carlo():
     policy = RBFPolicy(4, torch.tensor([2.0]), centres=10, generator=torch.Generator().manual_seed(2))
     with torch.no_grad():
-        policy.weights.mul_(10)  # a policy that does something
+        policy.targets.mul_(10)  # a policy that does something
     check_one_step(policy)
 
 

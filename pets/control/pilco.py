@@ -175,7 +175,6 @@ class PILCOAgent:
         with torch.no_grad():
             policy.centres.copy_(centres)
             policy.log_lengthscales.copy_(torch.log(lengths).expand_as(policy.log_lengthscales))
-            policy.weights.mul_(1.0 / self.cfg.centres**0.5)  # the initial action ~ N(0, (0.1 u_max)^2)
         return policy
 
     def reset(self) -> None:

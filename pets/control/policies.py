@@ -42,7 +42,15 @@ class LinearPolicy(nn.Module):
 
 class RBFPolicy(nn.Module):
     """``u = u_max sin(sum_i w_i exp(-(z - c_i)^T L^-1 (z - c_i) / 2))``: ``n`` centres, one
-    lengthscale per input dimension and output (PILCO's RBF controller, a deterministic GP)."""
+    lengthscale per input dimension and output (PILCO's RBF controller, a deterministic GP).
+
+    As in the MATLAB reference, the parameters are pseudo-inputs (the centres) and
+    pseudo-targets ``y``, the pre-squash output the policy should give at its centres, and the
+    weights are the GP's ``w = (K + 0.01^2 I)^-1 y``: a target moves the output where its centre
+    is, where a raw weight moves every overlapping basis function at once (centres drawn close
+    together make the weights nearly collinear and policy search ill-conditioned)."""
+
+    target_noise = 0.01
 
     def __init__(self, in_dim: int, u_max: Tensor, centres: int = 50, generator: torch.Generator | None = None,
                  centre_mean: Tensor | None = None, centre_std: Tensor | None = None, ignored: tuple[int, ...] = ()):
@@ -53,7 +61,7 @@ class RBFPolicy(nn.Module):
         spread = torch.ones(in_dim, dtype=torch.float64) if centre_std is None else centre_std.double()
         self.centres = nn.Parameter(location + spread * torch.randn(centres, in_dim, generator=generator,
                                                                     dtype=torch.float64))
-        self.weights = nn.Parameter(0.1 * torch.randn(len(u_max), centres, generator=generator, dtype=torch.float64))
+        self.targets = nn.Parameter(0.1 * torch.randn(len(u_max), centres, generator=generator, dtype=torch.float64))
         self.log_lengthscales = nn.Parameter(torch.log(spread).expand(len(u_max), -1).clone())
         # Inputs the policy does not see (e.g. a raw angle beside its sin and cos, as the MATLAB
         # reference's policy sees only sin and cos): a fixed lengthscale of 1e4, so the kernel is
@@ -67,6 +75,14 @@ class RBFPolicy(nn.Module):
         flat = torch.full_like(self.log_lengthscales, math.log(1e4))
         lengths = torch.where(self.ignored, flat, self.log_lengthscales)
         return GPParameters(lengths, zeros, zeros - 20.0)  # signal 1; noise unused
+
+    @property
+    def weights(self) -> Tensor:
+        """``[F, n]``: ``(K + 0.01^2 I)^-1 y`` per output (differentiable in centres, targets, lengthscales)."""
+        params = self._params()
+        gram = se_kernel(self.centres, self.centres, params)
+        eye = torch.eye(len(self.centres), dtype=gram.dtype)
+        return torch.linalg.solve(gram + self.target_noise**2 * eye, self.targets[..., None])[..., 0]
 
     def forward(self, z: Tensor) -> Tensor:
         flat = z.double().reshape(-1, z.shape[-1])
