@@ -20,10 +20,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from pets.constraints import box_violated
-from pets.envs.cartpole_swingup import MujocoCartpoleEnv
+from pets.envs.cartpole_swingup import SaturatingTipEnv
 
 POLE_LENGTH = 0.5  # m
 COST_WIDTH = 0.25  # m
@@ -38,30 +36,14 @@ def tip_distance(obs: np.ndarray) -> np.ndarray:
     return np.sqrt(dx**2 + dz**2)
 
 
-class CartpolePilcoEnv(MujocoCartpoleEnv):
+class CartpolePilcoEnv(SaturatingTipEnv):
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
     model_path, frame_skip_steps = MODEL_PATH, 10
+    cost_width, success_distance, success_steps = COST_WIDTH, SUCCESS_DISTANCE, SUCCESS_STEPS
 
     def __init__(self, wall: float | None = None, **kwargs):
         self.constraints = () if wall is None else ((0, float(wall), None),)
         super().__init__(**kwargs)
 
-    def reset_model(self):
-        self.recent_distances: list[float] = []
-        return super().reset_model()
-
-    def step(self, action):
-        action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
-        self.do_simulation(action, self.frame_skip)
-        obs = self._get_obs()
-        distance = float(tip_distance(obs))
-        reward = -(1.0 - np.exp(-(distance**2) / (2 * COST_WIDTH**2)))
-        if self.render_mode == "human":
-            self.render()
-        self.recent_distances = (self.recent_distances + [distance])[-SUCCESS_STEPS:]
-        success = len(self.recent_distances) == SUCCESS_STEPS and max(self.recent_distances) < SUCCESS_DISTANCE
-        info = {"tip_distance": distance, "is_success": success}
-        terminated = False
-        if self.constraints:  # the same rule as the task's (pets.constraints), on this one state
-            terminated = info["violation"] = bool(box_violated(torch.from_numpy(obs), self.constraints))
-        return obs, reward, terminated, False, info
+    def tip_distance(self, obs: np.ndarray) -> float:
+        return float(tip_distance(obs))

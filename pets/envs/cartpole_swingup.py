@@ -11,8 +11,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 from gymnasium import spaces
 from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+
+from pets.constraints import box_violated
 
 POLE_LENGTH = 0.6  # m
 ACTION_COST = 0.01
@@ -77,3 +80,41 @@ class CartpoleSwingupEnv(MujocoCartpoleEnv):
             self.render()
         tip = pole_tip(obs[0], obs[1])
         return obs, reward, False, False, {"tip_x": tip[0], "tip_z": tip[1]}
+
+
+class SaturatingTipEnv(MujocoCartpoleEnv):
+    """What the PILCO reference tasks share (cart-pole, double pendulum): reward minus PILCO's
+    saturating cost ``1 - exp(-d^2 / (2 cost_width^2))`` of the tip's distance ``d`` from upright
+    (``tip_distance``, in ``info["tip_distance"]``); ``info["is_success"]`` once the tip has been
+    within ``success_distance`` for the last ``success_steps`` steps; and optional box
+    constraints on the state (``self.constraints``, ``pets.constraints``): crossing one ends the
+    trial, and every step's info then carries ``info["violation"]``."""
+
+    cost_width: float
+    success_distance: float
+    success_steps: int
+    constraints: tuple = ()
+
+    def tip_distance(self, obs: np.ndarray) -> float:
+        raise NotImplementedError
+
+    def reset_model(self) -> np.ndarray:
+        self.recent_distances: list[float] = []
+        return super().reset_model()
+
+    def step(self, action):
+        action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
+        self.do_simulation(action, self.frame_skip)
+        obs = self._get_obs()
+        distance = float(self.tip_distance(obs))
+        reward = -(1.0 - np.exp(-(distance**2) / (2 * self.cost_width**2)))
+        if self.render_mode == "human":
+            self.render()
+        self.recent_distances = (self.recent_distances + [distance])[-self.success_steps:]
+        window = self.recent_distances
+        success = len(window) == self.success_steps and max(window) < self.success_distance
+        info = {"tip_distance": distance, "is_success": success}
+        terminated = False
+        if self.constraints:  # the same rule as the task's, on this one state
+            terminated = info["violation"] = bool(box_violated(torch.from_numpy(obs), self.constraints))
+        return obs, reward, terminated, False, info

@@ -21,10 +21,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import torch
 
-from pets.constraints import box_violated
-from pets.envs.cartpole_swingup import MujocoCartpoleEnv
+from pets.envs.cartpole_swingup import SaturatingTipEnv
 
 LINK_LENGTH = 0.5  # m, each link
 COST_WIDTH = 0.5  # m
@@ -45,32 +43,16 @@ def tip_distance(obs: np.ndarray) -> np.ndarray:
     return np.hypot(tip[..., 0], tip[..., 1] - 2 * LINK_LENGTH)
 
 
-class DoublePendulumEnv(MujocoCartpoleEnv):
+class DoublePendulumEnv(SaturatingTipEnv):
     """Shares the cart-pole envs' layout (observation qpos ++ qvel, noisy hanging start)."""
 
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 10}
     model_path, frame_skip_steps = MODEL_PATH, 10
+    cost_width, success_distance, success_steps = COST_WIDTH, SUCCESS_DISTANCE, SUCCESS_STEPS
 
     def __init__(self, angle_limit: float | None = None, **kwargs):
         self.constraints = () if angle_limit is None else ((0, -float(angle_limit), float(angle_limit)),)
         super().__init__(**kwargs)
 
-    def reset_model(self):
-        self.recent_distances: list[float] = []
-        return super().reset_model()
-
-    def step(self, action):
-        action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
-        self.do_simulation(action, self.frame_skip)
-        obs = self._get_obs()
-        distance = float(tip_distance(obs))
-        reward = -(1.0 - np.exp(-(distance**2) / (2 * COST_WIDTH**2)))
-        if self.render_mode == "human":
-            self.render()
-        self.recent_distances = (self.recent_distances + [distance])[-SUCCESS_STEPS:]
-        success = len(self.recent_distances) == SUCCESS_STEPS and max(self.recent_distances) < SUCCESS_DISTANCE
-        info = {"tip_distance": distance, "is_success": success}
-        terminated = False
-        if self.constraints:  # the task's rule (pets.constraints) on this one state
-            terminated = info["violation"] = bool(box_violated(torch.from_numpy(obs), self.constraints))
-        return obs, reward, terminated, False, info
+    def tip_distance(self, obs: np.ndarray) -> float:
+        return float(tip_distance(obs))

@@ -54,54 +54,25 @@ def _tip_cost(pole_length: float, width: float) -> tuple[Tensor, Tensor]:
     return target, C.T @ C / width**2
 
 
+# What every cart-pole task shares: the state [x, theta, x_dot, theta_dot], the angle, the
+# positions and velocities, the start hanging down with N(0, 0.1^2) on every entry.
+_CARTPOLE = {"obs_preprocess": cartpole_preprocess, "angles": (1,), "positions": (0, 1), "velocities": (2, 3),
+             "start_distribution": ((0.0,) * 4, (0.1,) * 4)}
+_SWINGUP = {"env_id": CARTPOLE_SWINGUP_ID, "reward_fn": swingup_reward,
+            "saturating_cost": _tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH)}
+_PILCO = {"env_id": CARTPOLE_PILCO_ID, "reward_fn": pilco_cartpole_reward,
+          "saturating_cost": _tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH)}
+
 TASKS: dict[str, Task] = {
-    "cartpole_swingup": Task(
-        name="cartpole_swingup",
-        env_id=CARTPOLE_SWINGUP_ID,
-        reward_fn=swingup_reward,
-        obs_preprocess=cartpole_preprocess,
-        angles=(1,),
-        positions=(0, 1),
-        velocities=(2, 3),
-        saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
-    ),
+    "cartpole_swingup": Task(name="cartpole_swingup", **_SWINGUP, **_CARTPOLE),
     # The same swing-up at PILCO's control period of 0.1 s (5 physics steps of 0.02 s, not 2).
-    "cartpole_swingup_10hz": Task(
-        name="cartpole_swingup_10hz",
-        env_id=CARTPOLE_SWINGUP_ID,
-        env_kwargs={"frame_skip": 5},
-        reward_fn=swingup_reward,
-        obs_preprocess=cartpole_preprocess,
-        angles=(1,),
-        positions=(0, 1),
-        velocities=(2, 3),
-        saturating_cost=_tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH),
-        start_distribution=((0.0,) * 4, (0.1,) * 4),
-    ),
-    "cartpole_pilco": Task(
-        name="cartpole_pilco",
-        env_id=CARTPOLE_PILCO_ID,
-        reward_fn=pilco_cartpole_reward,
-        obs_preprocess=cartpole_preprocess,
-        angles=(1,),
-        positions=(0, 1),
-        velocities=(2, 3),
-        saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
-        start_distribution=((0.0,) * 4, (0.1,) * 4),
-    ),
-    "cartpole_pilco_wall": Task(  # the same env with the wall on: crossing it ends the trial
-        name="cartpole_pilco_wall",
-        env_id=CARTPOLE_PILCO_ID,
-        reward_fn=pilco_cartpole_reward,
-        termination_fn=violation_termination(PILCO_WALL_CONSTRAINTS),
-        obs_preprocess=cartpole_preprocess,
-        env_kwargs={"wall": PILCO_WALL},
-        angles=(1,),
-        positions=(0, 1),
-        velocities=(2, 3),
-        saturating_cost=_tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
-        start_distribution=((0.0,) * 4, (0.1,) * 4),
-        constraints=PILCO_WALL_CONSTRAINTS,
+    "cartpole_swingup_10hz": Task(name="cartpole_swingup_10hz", env_kwargs={"frame_skip": 5}, **_SWINGUP,
+                                  **_CARTPOLE),
+    "cartpole_pilco": Task(name="cartpole_pilco", **_PILCO, **_CARTPOLE),
+    # The same env with the wall on: crossing it ends the trial.
+    "cartpole_pilco_wall": Task(
+        name="cartpole_pilco_wall", env_kwargs={"wall": PILCO_WALL}, **_PILCO, **_CARTPOLE,
+        termination_fn=violation_termination(PILCO_WALL_CONSTRAINTS), constraints=PILCO_WALL_CONSTRAINTS,
         reward_after_termination=-1.0,  # the cost's maximum: hitting the wall is no escape
     ),
 }
