@@ -45,3 +45,22 @@ def offscreen_rendering():
         if os.environ.get("PETS_REQUIRE_RENDERING"):
             pytest.fail(f"off-screen rendering is required here but failed: {reason}")
         pytest.skip(f"off-screen rendering does not work on this machine: {reason}")
+
+
+def random_transitions(env, steps: int, low: float, high: float, seed: int = 0):
+    """``steps`` transitions of uniform random actions in [low, high] (resetting where an episode
+    ends) as float64 tensors ``(obs, action, next_obs, reward)``: for checking a task's batched
+    reward against its env's."""
+    import numpy as np
+
+    obs, _ = env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for _ in range(steps):
+        action = rng.uniform(low, high, size=env.action_space.shape)
+        next_obs, reward, terminated, truncated, _ = env.step(action)
+        rows.append((obs, action, next_obs, reward))
+        obs = next_obs
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return tuple(torch.as_tensor(np.array(column), dtype=torch.float64) for column in zip(*rows))

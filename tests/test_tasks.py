@@ -3,24 +3,14 @@ import mujoco
 import numpy as np
 import pytest
 import torch
+from conftest import random_transitions
 
 from pets.envs.cartpole_swingup import pole_tip
 from pets.tasks import cartpole_preprocess, get_task, swingup_reward
 
 
 def test_swingup_reward_equals_the_envs():
-    env = gym.make("pets/CartpoleSwingup-v0")
-    obs, _ = env.reset(seed=0)
-    rng = np.random.default_rng(0)
-    rows = []
-    for _ in range(300):
-        action = rng.uniform(-3, 3, size=1)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        rows.append((obs, action, next_obs, reward))
-        obs = next_obs
-        if terminated or truncated:
-            obs, _ = env.reset()
-    obs, action, next_obs, reward = (torch.as_tensor(np.array(c), dtype=torch.float64) for c in zip(*rows))
+    obs, action, next_obs, reward = random_transitions(gym.make("pets/CartpoleSwingup-v0"), 300, -3, 3)
     torch.testing.assert_close(swingup_reward(obs, action, next_obs), reward)
 
 
