@@ -213,7 +213,8 @@ def test_policy_search_survives_a_cost_that_is_not_finite_somewhere():
         w = policy.weight[0, 0]
         return torch.where(w < 1, (w - 3) ** 2, torch.full_like(w, float("nan")))
 
-    start = float(objective())
+    with torch.no_grad():
+        start = float(objective())
     value = optimize_policy(policy, objective, iterations=20)
     assert value == value and value < start  # finite (not NaN) and lower
     assert policy.weight.item() < 1
