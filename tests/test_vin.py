@@ -285,3 +285,16 @@ def test_cartpole_builds_a_vin_with_the_envs_control_period():
         assert parts.model.ensemble.angle_columns == [1]
     finally:
         parts.env.close()
+
+
+def test_the_log_variance_is_periodic_in_an_angle():
+    """The head sees an angle through sin and cos only: a turn of 2 pi changes nothing."""
+    torch.manual_seed(0)
+    cfg = ModelConfig(type="VIN_P", hidden_size=8, num_layers=1, max_epochs=2)
+    model = MODELS["VIN_P"](2, 1, cfg, PENDULUM_TASK, 0, PENDULUM_DT)
+    model.fit(damped_pendulum_data(100, seed=2), np.random.default_rng(0))
+    obs, action = torch.randn(1, 9, 2), torch.randn(1, 9, 1)
+    turned = obs + torch.tensor([2 * np.pi, 0.0])
+    view = model.planning_view()
+    torch.testing.assert_close(view.distribution(turned, action)[1], view.distribution(obs, action)[1],
+                               atol=1e-4, rtol=1e-4)

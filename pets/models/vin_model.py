@@ -50,7 +50,10 @@ class VINNetwork(nn.Module):
                                   state_dependent_input=True, hidden_size=cfg.hidden_size,
                                   num_layers=cfg.num_layers, activation=cfg.activation,
                                   standardise=self._standardise_positions)
-        head_in = obs_dim + act_dim + 2 * len(self.angle_columns)
+        # The log-variance head sees angles as sin and cos only: a raw angle is not periodic, and
+        # where it is not wrapped (Pendulum-v1's) it would extrapolate as the pole turns over.
+        self.head_columns = [i for i in range(obs_dim + act_dim) if i not in self.angle_columns]
+        head_in = len(self.head_columns) + 2 * len(self.angle_columns)
         self.logvar_head = GaussianEnsemble(cfg.members, head_in, obs_dim, cfg.hidden_size, cfg.num_layers,
                                             cfg.activation, probabilistic=False,
                                             learn_logvar_bounds=False) if cfg.probabilistic else None
@@ -74,7 +77,8 @@ class VINNetwork(nn.Module):
         if self.logvar_head is None:
             return mean, None
         angle = obs[..., self.angle_columns]
-        features = torch.cat([self.input_normalizer(x), torch.sin(angle), torch.cos(angle)], dim=-1)
+        features = torch.cat([self.input_normalizer(x)[..., self.head_columns], torch.sin(angle), torch.cos(angle)],
+                             dim=-1)
         raw_logvar = self.logvar_head(features, members)[0]
         return mean, soft_bounded_logvar(raw_logvar, self.min_logvar, self.max_logvar)
 
