@@ -70,3 +70,12 @@ def test_gradients_match_finite_differences():
         return expected_saturating_cost(squashed.mean, squashed.cov, target, weight)
 
     assert torch.autograd.gradcheck(chained, (mean,), eps=1e-6, atol=1e-6)
+
+
+def test_trig_points_are_trig_augment_at_a_known_state():
+    from pets.models.moments import trig_augment, trig_points
+
+    x = torch.tensor([0.3, -1.2, 2.0], dtype=torch.float64)
+    augmented = trig_augment(x, torch.zeros(3, 3, dtype=torch.float64), [2, 0])
+    torch.testing.assert_close(trig_points(x, (2, 0)), augmented.mean)
+    torch.testing.assert_close(trig_points(x.expand(4, 3), (2, 0)), augmented.mean.expand(4, 7))

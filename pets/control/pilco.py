@@ -24,7 +24,7 @@ from torch import Tensor
 from pets.control.policies import LinearPolicy, RBFPolicy
 from pets.models.gp import ExactGP
 from pets.models.gp_dynamics import gp_input_index
-from pets.models.moments import Gaussian, expected_saturating_cost, trig_augment
+from pets.models.moments import Gaussian, expected_saturating_cost, trig_augment, trig_points
 
 
 class GaussianPolicy(Protocol):
@@ -167,8 +167,7 @@ class PILCOAgent:
             return RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator, ignored=ignored)
         x = start.mean + torch.randn(self.cfg.centres, len(start.mean), generator=self.generator,
                                      dtype=torch.float64) @ torch.linalg.cholesky(start.cov).T
-        angle = x[:, list(self.angles)]
-        centres = torch.cat([x, torch.sin(angle), torch.cos(angle)], 1)
+        centres = trig_points(x, self.angles)
         lengths = torch.ones(self.in_dim, dtype=torch.float64)
         lengths[len(start.mean):] = 0.7  # the reference's lengthscales: 1, and 0.7 on sin/cos
         policy = RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator, ignored=ignored)
@@ -233,9 +232,7 @@ class PILCOAgent:
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        x = torch.as_tensor(obs, dtype=torch.float64)
-        angle = x[list(self.angles)]
-        z = torch.cat([x, torch.sin(angle), torch.cos(angle)])
+        z = trig_points(torch.as_tensor(obs, dtype=torch.float64), self.angles)
         return (self.centre + self.policy(z[None])[0]).numpy()
 
     def state_dict(self) -> dict[str, Any]:

@@ -22,6 +22,7 @@ from torch import Tensor
 from pets.config import ModelConfig
 from pets.models.base import Transitions
 from pets.models.gp import ExactGP, GPParameters, fit_hyperparameters
+from pets.models.moments import trig_points
 from pets.models.sparse_gp import SparseGP, fit_sparse_hyperparameters
 
 
@@ -36,8 +37,7 @@ def gp_input_index(state_dim: int, angles: tuple[int, ...], action_dim: int) -> 
 
 def gp_inputs(obs: Tensor, action: Tensor, angles: tuple[int, ...]) -> Tensor:
     """``[..., obs_dim]``, ``[..., act_dim]`` -> ``[..., obs_dim + len(angles) + act_dim]``."""
-    angle = obs[..., list(angles)]
-    joint = torch.cat([obs, torch.sin(angle), torch.cos(angle), action], dim=-1)
+    joint = torch.cat([trig_points(obs, angles), action], dim=-1)
     return joint[..., gp_input_index(obs.shape[-1], angles, action.shape[-1])]
 
 

@@ -55,6 +55,13 @@ def trig_augment(mean: Tensor, cov: Tensor, angles: list[int]) -> Gaussian:
     return Gaussian(aug_mean, torch.cat([top, bottom], 0))
 
 
+def trig_points(x: Tensor, angles: tuple[int, ...] | list[int]) -> Tensor:
+    """Points ``x [..., D]`` -> ``[x, sin x_angles, cos x_angles] [..., D + 2k]``: the layout of
+    ``trig_augment``, for known states (acting, RBF centres, GP training inputs)."""
+    angle = x[..., list(angles)]
+    return torch.cat([x, torch.sin(angle), torch.cos(angle)], dim=-1)
+
+
 def sin_squash(mean: Tensor, cov: Tensor, u_max: Tensor) -> tuple[Gaussian, Tensor]:
     """``u ~ N(mean [F], cov [F, F])`` -> moments of ``u_max * sin(u)`` and ``cov[u, u_max sin u]``
     ``[F, F]``."""
