@@ -67,12 +67,6 @@ def rollout_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tenso
     return rollout_outcomes(model, task, obs, actions, mode=mode, particles=particles, generator=generator).returns
 
 
-def trajectory_returns(task: Task, states: Tensor, actions: Tensor, learned: Tensor | None = None,
-                       model: PlanningView | None = None) -> Tensor:
-    """Undiscounted returns of whole trajectories ``[*batch]`` (``trajectory_outcomes``)."""
-    return trajectory_outcomes(task, states, actions, learned, model)[0]
-
-
 def trajectory_outcomes(task: Task, states: Tensor, actions: Tensor, learned: Tensor | None = None,
                         model: PlanningView | None = None, violations: bool = False
                         ) -> tuple[Tensor, Tensor | None]:
