@@ -29,7 +29,7 @@ from pets.buffer import ReplayBuffer  # noqa: E402
 from pets.checkpoint import load_latest_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
 from pets.models.base import PlanningView  # noqa: E402
-from pets.models.ensemble import EnsembleModel  # noqa: E402
+from pets.models import MODELS  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
 
 
@@ -65,10 +65,12 @@ def main() -> None:
     state, path = load_latest_checkpoint(args.run)
     data = ReplayBuffer.load(args.run / "buffer.npz").transitions()
     obs_dim, act_dim = data.obs.shape[1], data.action.shape[1]
-    model = EnsembleModel(obs_dim, act_dim, cfg.model, task.obs_preprocess, static_obs=task.static_obs)
+    env = task.make_env()
+    dt = getattr(env.unwrapped, "dt", None)  # the control period, for models that integrate over it
+    model = MODELS[cfg.model.type](obs_dim, act_dim, cfg.model, task, cfg.seed, dt)
     model.load_state_dict(state["model"])
 
-    length = cfg.trial_length or task.make_env().spec.max_episode_steps  # as the trainer's trials
+    length = cfg.trial_length or env.spec.max_episode_steps  # as the trainer's trials
     episode = slice(len(data.obs) - length, len(data.obs))
     obs = torch.as_tensor(data.obs[episode], dtype=torch.float32)
     action = torch.as_tensor(data.action[episode], dtype=torch.float32)
