@@ -28,8 +28,8 @@ sys.path.insert(0, str(ROOT))
 from pets.buffer import ReplayBuffer  # noqa: E402
 from pets.checkpoint import load_latest_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
-from pets.models.base import PlanningView  # noqa: E402
 from pets.models import MODELS  # noqa: E402
+from pets.models.base import PlanningView  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
 
 

@@ -1,8 +1,10 @@
 # PILCO on the PILCO reference cart-pole (pole 0.5 m, 0.5 kg each, friction 0.1, 0.1 s control
 # period, 4 s trials, +-10 N): GP dynamics, moment matching, an RBF policy with 10 centres
 # on [x, x_dot, theta_dot, sin theta, cos theta] (the reference's settings_cp.m)
-# improved by L-BFGS on the predicted cost after every fit (100 iterations, and once more
-# from a fresh policy: the better wins). One random trial first.
+# squashed by the reference's gSat, improved by L-BFGS on the predicted cost after every fit
+# (100 iterations, and once more from a fresh policy: the better wins). The env adds the
+# reference's 0.01 sensor noise to every observation; as in the reference's propagated.m, the
+# GP's noise is not propagated as process noise. One random trial first.
 task: cartpole_pilco
 controller: pilco
 trials: 10
@@ -15,6 +17,8 @@ model:
 pilco:
   policy: rbf
   centres: 10
+  squash: gsat
+  propagate_noise: false
   iterations: 100
   restarts: 1
   start_std: 0.1

@@ -147,6 +147,13 @@ class PlannerConfig:
 class PilcoConfig:
     policy: str = "rbf"
     """rbf (PILCO's radial-basis-function network) or linear; squashed into the action bounds."""
+    squash: str = "sin"
+    """The squashing into the action bounds: sin (``u_max sin u``) or gsat (the MATLAB
+    reference's ``u_max (9 sin u + sin 3u) / 8``); both with exact moments."""
+    propagate_noise: bool = True
+    """Add the GP's noise variance to the predicted state at every step of policy search (noise
+    as process noise). False propagates the latent function's variance only, as the MATLAB
+    reference's propagated.m does: right where the noise is in the sensors, not the dynamics."""
     centres: int = 10
     """RBF centres (the MATLAB reference's cart-pole: 10)."""
     iterations: int = 150
@@ -255,6 +262,7 @@ def validate(cfg: Config) -> Config:
     _check(g.iterations >= 1, "gp_mpc.iterations", f"must be at least 1, got {g.iterations}")
     _check(g.tolerance > 0, "gp_mpc.tolerance", f"must be positive, got {g.tolerance}")
     _check(cfg.pilco.policy in ("rbf", "linear"), "pilco.policy", f"must be rbf or linear, got {cfg.pilco.policy!r}")
+    _check(cfg.pilco.squash in ("sin", "gsat"), "pilco.squash", f"must be sin or gsat, got {cfg.pilco.squash!r}")
     _check(cfg.pilco.centres >= 1, "pilco.centres", f"must be at least 1, got {cfg.pilco.centres}")
     _check(cfg.pilco.iterations >= 1, "pilco.iterations", f"must be at least 1, got {cfg.pilco.iterations}")
     _check(cfg.pilco.restarts >= 0, "pilco.restarts", f"must be at least 0, got {cfg.pilco.restarts}")

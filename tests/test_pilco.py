@@ -2,6 +2,7 @@
 Monte Carlo, policy moments against Monte Carlo, gradients against finite differences, and a
 policy search that lowers the predicted cost."""
 
+import pytest
 import torch
 
 from pets.control.pilco import long_term_cost, optimize_policy, propagate, saturating_cost
@@ -13,7 +14,7 @@ from pets.models.moments import Gaussian
 ANGLES = (1,)  # state [position, angle]
 
 
-def pendulum_like_gp(seed: int = 0) -> ExactGP:
+def pendulum_like_gp(seed: int = 0, noise_std: float = 0.01) -> ExactGP:
     """A GP fitted by hand to a smooth toy system: inputs [position, sin, cos, action] -> delta [2]."""
     g = torch.Generator().manual_seed(seed)
     n = 80
@@ -22,7 +23,7 @@ def pendulum_like_gp(seed: int = 0) -> ExactGP:
     inputs = torch.cat([x[:, :1], torch.sin(x[:, 1:]), torch.cos(x[:, 1:]), u], 1)
     delta = torch.cat([0.1 * u + 0.05 * torch.sin(x[:, 1:]), 0.2 * u - 0.1 * x[:, :1]], 1)
     params = GPParameters(torch.zeros(2, 4, dtype=torch.float64), torch.log(torch.full((2,), 0.3, dtype=torch.float64)),
-                          torch.log(torch.full((2,), 0.01, dtype=torch.float64)))
+                          torch.log(torch.full((2,), noise_std, dtype=torch.float64)))
     return ExactGP(inputs, delta, params)
 
 
@@ -31,7 +32,7 @@ def start() -> Gaussian:
                     torch.tensor([[0.05, 0.01], [0.01, 0.08]], dtype=torch.float64))
 
 
-def sample_next_states(gp, policy, state, samples=100_000, seed=0):
+def sample_next_states(gp, policy, state, samples=100_000, seed=0, noise=True):
     g = torch.Generator().manual_seed(seed)
     x = state.mean + torch.randn(samples, 2, generator=g, dtype=torch.float64) @ torch.linalg.cholesky(state.cov).T
     z = torch.cat([x, torch.sin(x[:, 1:]), torch.cos(x[:, 1:])], 1)
@@ -40,15 +41,15 @@ def sample_next_states(gp, policy, state, samples=100_000, seed=0):
     joint = torch.cat([z, u], 1)
     gp_in = joint[:, gp_input_index(2, ANGLES, 1)]
     mean, var = gp.predict(gp_in)
-    noise = torch.exp(2 * gp.params.log_noise_std)
-    f = mean + torch.sqrt(var + noise) * torch.randn(mean.shape, generator=g, dtype=torch.float64)
+    noise_var = torch.exp(2 * gp.params.log_noise_std) if noise else torch.zeros(())
+    f = mean + torch.sqrt(var + noise_var) * torch.randn(mean.shape, generator=g, dtype=torch.float64)
     return x + f
 
 
-def check_one_step(policy):
-    gp, state = pendulum_like_gp(), start()
-    predicted = propagate(state, policy, gp, ANGLES)
-    nxt = sample_next_states(gp, policy, state)
+def check_one_step(policy, gp=None, noise=True):
+    gp, state = gp or pendulum_like_gp(), start()
+    predicted = propagate(state, policy, gp, ANGLES, noise=noise)
+    nxt = sample_next_states(gp, policy, state, noise=noise)
     mc_mean, centred = nxt.mean(0), nxt - nxt.mean(0)
     mc_cov = centred.T @ centred / len(nxt)
     scale = mc_cov.diagonal().sqrt()
@@ -65,6 +66,27 @@ def test_one_step_with_an_rbf_policy_agrees_with_monte_carlo():
     with torch.no_grad():
         policy.targets.mul_(10)  # a policy that does something
     check_one_step(policy)
+
+
+def test_one_step_with_the_reference_saturation_agrees_with_monte_carlo():
+    policy = RBFPolicy(4, torch.tensor([2.0]), centres=10, generator=torch.Generator().manual_seed(2), squash="gsat")
+    with torch.no_grad():
+        policy.targets.mul_(10)
+    check_one_step(policy)
+
+
+@pytest.mark.parametrize("noise", [True, False])
+def test_gp_noise_propagates_as_process_noise_or_not_at_all(noise):
+    """A GP with noise std 0.15 (variance 0.0225, a third of the state's): ``noise=True`` adds it
+    to every step as process noise, ``noise=False`` propagates the latent function only; each
+    agrees with the Monte Carlo of its own model, and the two differ by the noise variance."""
+    gp = pendulum_like_gp(noise_std=0.15)
+    policy = LinearPolicy(4, torch.tensor([2.0]), generator=torch.Generator().manual_seed(1))
+    check_one_step(policy, gp, noise)
+    with_noise = propagate(start(), policy, gp, ANGLES, noise=True)
+    without = propagate(start(), policy, gp, ANGLES, noise=False)
+    torch.testing.assert_close(with_noise.cov - without.cov, 0.0225 * torch.eye(2, dtype=torch.float64))
+    torch.testing.assert_close(with_noise.mean, without.mean)
 
 
 class _MomentsOf(torch.nn.Module):
@@ -131,8 +153,9 @@ def test_the_pilco_loop_runs_from_train_py_and_resumes(tmp_path):
     assert [row["trial"] for row in rows] == [0, 1]
     assert rows[1]["pilco/predicted_cost"] <= rows[1]["pilco/predicted_cost_before"]
     assert rows[1]["model/gp_points"] == 10
-    # The analytic saturating cost on the observed states is the env's own cost (minus its reward).
-    assert abs(rows[1]["pilco/real_cost"] + rows[1]["eval/return"]) < 1e-4
+    # The analytic saturating cost on the observed states is the env's own cost (minus its reward,
+    # which the env scores on the true state: the observations carry 0.01 sensor noise).
+    assert abs(rows[1]["pilco/real_cost"] + rows[1]["eval/return"]) < 0.01
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(run_dir)).Reload()

@@ -107,3 +107,30 @@ def test_the_10hz_swingup_steps_a_tenth_of_a_second():
     assert abs(env.unwrapped.dt - 0.1) < 1e-12
     assert abs(get_task("cartpole_swingup").make_env().unwrapped.dt - 0.04) < 1e-12
     env.close()
+
+
+def test_pilco_cartpole_observations_carry_the_reference_sensor_noise():
+    """Observations are the true state plus N(0, 0.01^2) per entry; reward and success are the
+    true state's; observation_noise=0 gives the state itself."""
+    import gymnasium as gym
+    import numpy as np
+
+    import pets  # noqa: F401
+    from pets.envs.cartpole_pilco import tip_distance
+
+    env = gym.make("pets/CartpolePilco-v0")
+    env.reset(seed=0)
+    base = env.unwrapped
+    errors, rewards = [], []
+    for _ in range(400):
+        obs, reward, *_ = env.step(np.zeros(1))
+        state = np.concatenate([base.data.qpos, base.data.qvel])
+        errors.append(obs - state)
+        rewards.append((reward, -(1 - np.exp(-tip_distance(state) ** 2 / (2 * 0.25**2)))))
+    errors = np.array(errors)
+    assert np.all(np.abs(errors.std(0) - 0.01) < 0.0015) and np.all(np.abs(errors.mean(0)) < 0.0015)
+    np.testing.assert_allclose(*np.array(rewards).T)
+    quiet = gym.make("pets/CartpolePilco-v0", observation_noise=0.0)
+    obs, _ = quiet.reset(seed=0)
+    np.testing.assert_array_equal(obs, np.concatenate([quiet.unwrapped.data.qpos, quiet.unwrapped.data.qvel]))
+    env.close(), quiet.close()

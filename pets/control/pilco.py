@@ -32,23 +32,27 @@ class GaussianPolicy(Protocol):
     def parameters(self): ...
 
 
-def propagate(state: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...]) -> Gaussian:
-    """``N(m [D], S [D, D])`` -> the moment-matched distribution of the next state ``[D]``."""
+def propagate(state: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...],
+              noise: bool = True) -> Gaussian:
+    """``N(m [D], S [D, D])`` -> the moment-matched distribution of the next state ``[D]``
+    (``noise``: with the GP's noise variance added, as process noise; ``gp_step``)."""
     z = trig_augment(state.mean, state.cov, list(angles))
     action, cross_zu = policy.moments(z.mean, z.cov)
     joint_mean = torch.cat([z.mean, action.mean])
     joint_cov = torch.cat([torch.cat([z.cov, cross_zu], 1), torch.cat([cross_zu.T, action.cov], 1)], 0)
-    return gp_step(state, Gaussian(joint_mean, joint_cov), gp, angles)
+    return gp_step(state, Gaussian(joint_mean, joint_cov), gp, angles, noise)
 
 
-def gp_step(state: Gaussian, joint: Gaussian, gp: ExactGP, angles: tuple[int, ...]) -> Gaussian:
+def gp_step(state: Gaussian, joint: Gaussian, gp: ExactGP, angles: tuple[int, ...], noise: bool = True) -> Gaussian:
     """The GP's part of one step: from the state ``N(m [D], S [D, D])`` and the joint Gaussian of
     ``[state, sin angles, cos angles, action]`` (``D + 2k + F``; whatever chose the action, a
-    policy or a planner) to the moment-matched next state ``[D]``."""
+    policy or a planner) to the moment-matched next state ``[D]``. ``noise`` adds the GP's noise
+    variance to the state difference's (the noise is then process noise); without it the step
+    propagates the latent function's variance only (the noise is in the sensors)."""
     D = len(state.mean)
     index = torch.tensor(gp_input_index(D, angles, len(joint.mean) - D - 2 * len(angles)))
     input_mean, input_cov = joint.mean[index], joint.cov[index][:, index]
-    delta = gp.moment_match(input_mean, input_cov)
+    delta = gp.moment_match(input_mean, input_cov, noise)
     # The jitter keeps the solve defined where the input has zero variance in some entries (a
     # known state, a deterministic action): there cov[input, delta] is zero too, so it adds nothing.
     jitter = 1e-10 * torch.eye(len(index), dtype=input_cov.dtype)
@@ -69,8 +73,8 @@ def saturating_cost(angles: tuple[int, ...], target: Tensor, weight: Tensor) -> 
 
 
 def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...],
-                   cost: Callable[[Gaussian], Tensor], horizon: int, checkpoint_steps: bool = False
-                   ) -> tuple[Tensor, list[Gaussian]]:
+                   cost: Callable[[Gaussian], Tensor], horizon: int, checkpoint_steps: bool = False,
+                   noise: bool = True) -> tuple[Tensor, list[Gaussian]]:
     """``sum_{t=1..horizon} E[c(x_t)]`` and the predicted state distributions ``x_1 .. x_horizon``.
 
     With ``checkpoint_steps`` (and gradients on), each step keeps only its input for the backward
@@ -78,7 +82,7 @@ def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles:
     and the time rose by 65% (docs/results.md), so it is off by default."""
 
     def step(mean: Tensor, cov: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        nxt = propagate(Gaussian(mean, cov), policy, gp, angles)
+        nxt = propagate(Gaussian(mean, cov), policy, gp, angles, noise)
         return nxt.mean, nxt.cov, cost(nxt)
 
     total, states, mean, cov = torch.zeros((), dtype=torch.float64), [], start.mean, start.cov
@@ -161,16 +165,18 @@ class PILCOAgent:
 
     def _new_policy(self, start: Gaussian | None) -> torch.nn.Module:
         if self.cfg.policy == "linear":
-            return LinearPolicy(self.in_dim, self.u_max, generator=self.generator)
+            return LinearPolicy(self.in_dim, self.u_max, generator=self.generator, squash=self.cfg.squash)
         ignored = self.angles  # the raw angles: the policy sees their sin and cos (periodic)
         if start is None:
-            return RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator, ignored=ignored)
+            return RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator, ignored=ignored,
+                             squash=self.cfg.squash)
         x = start.mean + torch.randn(self.cfg.centres, len(start.mean), generator=self.generator,
                                      dtype=torch.float64) @ torch.linalg.cholesky(start.cov).T
         centres = trig_points(x, self.angles)
         lengths = torch.ones(self.in_dim, dtype=torch.float64)
         lengths[len(start.mean):] = 0.7  # the reference's lengthscales: 1, and 0.7 on sin/cos
-        policy = RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator, ignored=ignored)
+        policy = RBFPolicy(self.in_dim, self.u_max, self.cfg.centres, generator=self.generator, ignored=ignored,
+                           squash=self.cfg.squash)
         with torch.no_grad():
             policy.centres.copy_(centres)
             policy.log_lengthscales.copy_(torch.log(lengths).expand_as(policy.log_lengthscales))
@@ -193,7 +199,8 @@ class PILCOAgent:
         start = self.start_distribution(data)
 
         def objective_of(policy: torch.nn.Module) -> Callable[[], Tensor]:
-            return lambda: long_term_cost(start, policy, self.model.gp, self.angles, self.cost, self.horizon)[0]
+            return lambda: long_term_cost(start, policy, self.model.gp, self.angles, self.cost, self.horizon,
+                                          noise=self.cfg.propagate_noise)[0]
 
         if not self.placed:
             self.policy, self.placed = self._new_policy(start), True
@@ -206,7 +213,8 @@ class PILCOAgent:
             if value < best:
                 best, self.policy = value, fresh
         with torch.no_grad():
-            _, states = long_term_cost(start, self.policy, self.model.gp, self.angles, self.cost, self.horizon)
+            _, states = long_term_cost(start, self.policy, self.model.gp, self.angles, self.cost, self.horizon,
+                                       noise=self.cfg.propagate_noise)
             states = [start, *states]
             self.prediction = Prediction(
                 torch.stack([s.mean for s in states]).numpy(),

@@ -1,6 +1,7 @@
 """PILCO's policies: a linear map and a radial-basis-function network, squashed into the action
-bounds by ``u_max * sin(.)`` (Deisenroth et al., TPAMI 2015), each with the exact moments of
-its action at a Gaussian input.
+bounds by ``u_max * sin(.)`` (Deisenroth et al., TPAMI 2015) or the MATLAB reference's
+``u_max (9 sin + sin 3.) / 8`` (``squash="gsat"``), each with the exact moments of its action
+at a Gaussian input.
 
 ``moments(mean [Dz], cov [Dz, Dz])`` -> (``Gaussian`` of the action ``[F]``, ``cov[z, u] [Dz, F]``);
 ``forward(z [..., Dz])`` -> actions ``[..., F]`` for acting. Parameters are float64 ``nn``
@@ -16,25 +17,26 @@ import torch
 from torch import Tensor, nn
 
 from pets.models.gp import GPParameters, se_kernel, se_moments
-from pets.models.moments import Gaussian, sin_squash
+from pets.models.moments import SQUASHES, Gaussian
 
 
 class LinearPolicy(nn.Module):
     """``u = u_max sin(A z + b)``."""
 
-    def __init__(self, in_dim: int, u_max: Tensor, generator: torch.Generator | None = None):
+    def __init__(self, in_dim: int, u_max: Tensor, generator: torch.Generator | None = None, squash: str = "sin"):
         super().__init__()
+        self._squash, self._squash_moments = SQUASHES[squash]
         u_max = torch.as_tensor(u_max, dtype=torch.float64)
         self.register_buffer("u_max", u_max)
         self.weight = nn.Parameter(0.1 * torch.randn(len(u_max), in_dim, generator=generator, dtype=torch.float64))
         self.bias = nn.Parameter(torch.zeros(len(u_max), dtype=torch.float64))
 
     def forward(self, z: Tensor) -> Tensor:
-        return self.u_max * torch.sin(z.double() @ self.weight.T + self.bias)
+        return self._squash(z.double() @ self.weight.T + self.bias, self.u_max)
 
     def moments(self, mean: Tensor, cov: Tensor) -> tuple[Gaussian, Tensor]:
         pre_mean, pre_cov = self.weight @ mean + self.bias, self.weight @ cov @ self.weight.T
-        action, pre_cross = sin_squash(pre_mean, pre_cov, self.u_max)
+        action, pre_cross = self._squash_moments(pre_mean, pre_cov, self.u_max)
         # cov[z, u] = cov[z, pre] cov[pre]^-1 cov[pre, u], with cov[z, pre] = S A^T.
         return action, cov @ self.weight.T @ torch.linalg.solve(pre_cov + 1e-12 * torch.eye(len(pre_cov),
                                                                 dtype=pre_cov.dtype), pre_cross)
@@ -53,8 +55,10 @@ class RBFPolicy(nn.Module):
     target_noise = 0.01
 
     def __init__(self, in_dim: int, u_max: Tensor, centres: int = 50, generator: torch.Generator | None = None,
-                 centre_mean: Tensor | None = None, centre_std: Tensor | None = None, ignored: tuple[int, ...] = ()):
+                 centre_mean: Tensor | None = None, centre_std: Tensor | None = None, ignored: tuple[int, ...] = (),
+                 squash: str = "sin"):
         super().__init__()
+        self._squash, self._squash_moments = SQUASHES[squash]
         u_max = torch.as_tensor(u_max, dtype=torch.float64)
         self.register_buffer("u_max", u_max)
         location = torch.zeros(in_dim, dtype=torch.float64) if centre_mean is None else centre_mean.double()
@@ -87,11 +91,11 @@ class RBFPolicy(nn.Module):
     def forward(self, z: Tensor) -> Tensor:
         flat = z.double().reshape(-1, z.shape[-1])
         pre = torch.einsum("emn,en->me", se_kernel(flat, self.centres, self._params()), self.weights)
-        return (self.u_max * torch.sin(pre)).reshape(*z.shape[:-1], len(self.u_max))
+        return self._squash(pre, self.u_max).reshape(*z.shape[:-1], len(self.u_max))
 
     def moments(self, mean: Tensor, cov: Tensor) -> tuple[Gaussian, Tensor]:
         pre = se_moments(self.centres, self.weights, self._params(), mean, cov)
-        action, pre_cross = sin_squash(pre.mean, pre.covariance, self.u_max)
+        action, pre_cross = self._squash_moments(pre.mean, pre.covariance, self.u_max)
         inverse = torch.linalg.solve(pre.covariance + 1e-12 * torch.eye(len(pre.mean), dtype=pre.mean.dtype),
                                      pre_cross)
         return action, pre.input_output @ inverse

@@ -88,19 +88,30 @@ class SaturatingTipEnv(MujocoCartpoleEnv):
     (``tip_distance``, in ``info["tip_distance"]``); ``info["is_success"]`` once the tip has been
     within ``success_distance`` for the last ``success_steps`` steps; and optional box
     constraints on the state (``self.constraints``, ``pets.constraints``): crossing one ends the
-    trial, and every step's info then carries ``info["violation"]``."""
+    trial, and every step's info then carries ``info["violation"]``.
+
+    ``observation_noise`` (std, in the observation's units; 0 by default) is sensor noise: each
+    observation is the true state plus ``N(0, std^2)`` on every entry, drawn from the env's
+    generator. Reward, success and constraints are judged on the true state, as the MATLAB
+    reference's rollouts score the true state while the learner sees the noisy one."""
 
     cost_width: float
     success_distance: float
     success_steps: int
     constraints: tuple = ()
+    observation_noise: float = 0.0
 
     def tip_distance(self, obs: np.ndarray) -> float:
         raise NotImplementedError
 
+    def _observe(self, state: np.ndarray) -> np.ndarray:
+        if not self.observation_noise:
+            return state
+        return state + self.np_random.normal(0.0, self.observation_noise, size=state.shape)
+
     def reset_model(self) -> np.ndarray:
         self.recent_distances: list[float] = []
-        return super().reset_model()
+        return self._observe(super().reset_model())
 
     def step(self, action):
         action = np.clip(np.asarray(action, dtype=np.float64), self.action_space.low, self.action_space.high)
@@ -117,4 +128,4 @@ class SaturatingTipEnv(MujocoCartpoleEnv):
         terminated = False
         if self.constraints:  # the same rule as the task's, on this one state
             terminated = info["violation"] = bool(box_violated(torch.from_numpy(obs), self.constraints))
-        return obs, reward, terminated, False, info
+        return self._observe(obs), reward, terminated, False, info

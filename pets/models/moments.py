@@ -72,6 +72,32 @@ def sin_squash(mean: Tensor, cov: Tensor, u_max: Tensor) -> tuple[Gaussian, Tens
     return Gaussian(out_mean, 0.5 * (out_cov + out_cov.T)), cross
 
 
+def gsat(u: Tensor, u_max: Tensor) -> Tensor:
+    """The MATLAB reference's saturation ``u_max (9 sin u + sin 3u) / 8``: the third-order Fourier
+    series of a trapezoidal wave, flatter at its bounds than ``u_max sin u`` (slope 1.5 at 0)."""
+    return u_max * (9 * torch.sin(u) + torch.sin(3 * u)) / 8
+
+
+def gsat_squash(mean: Tensor, cov: Tensor, u_max: Tensor) -> tuple[Gaussian, Tensor]:
+    """``u ~ N(mean [F], cov [F, F])`` -> exact moments of ``gsat(u, u_max)`` and ``cov[u, gsat(u)]``
+    ``[F, F]``: ``gsat`` is linear in ``sin y`` for ``y = [u, 3u]``, a Gaussian with the sines'
+    moments of ``sin_squash``."""
+    F = len(mean)
+    eye = torch.eye(F, dtype=mean.dtype)
+    lift = torch.cat([eye, 3 * eye])  # y = lift u  [2F, F]
+    y_mean, y_cov = lift @ mean, lift @ cov @ lift.T
+    sines, _ = sin_squash(y_mean, y_cov, torch.ones(2 * F, dtype=mean.dtype))
+    mix = torch.cat([9 * eye, eye], 1) * (u_max[:, None] / 8)  # gsat = mix sin(y)  [F, 2F]
+    out_cov = mix @ sines.cov @ mix.T
+    # Stein: cov[u, sin y_j] = cov[u, y_j] E[cos y_j].
+    cross = (cov @ lift.T) * (torch.exp(-y_cov.diagonal() / 2) * torch.cos(y_mean))[None, :] @ mix.T
+    return Gaussian(mix @ sines.mean, 0.5 * (out_cov + out_cov.T)), cross
+
+
+SQUASHES = {"sin": (lambda u, u_max: u_max * torch.sin(u), sin_squash), "gsat": (gsat, gsat_squash)}
+"""The policies' saturations by name: (the function on points, its exact moments)."""
+
+
 def expected_saturating_cost(mean: Tensor, cov: Tensor, target: Tensor, weight: Tensor) -> Tensor:
     """``E[1 - exp(-(x - t)^T W (x - t) / 2)]`` for ``x ~ N(mean, cov)``, ``W [D, D]`` positive
     semi-definite (PILCO's cost: W = C^T C / sigma_c^2 for the map C to the point scored)."""
