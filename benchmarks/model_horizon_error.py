@@ -1,10 +1,13 @@
 """How far ahead can a run's learned model be trusted?
 
     python benchmarks/model_horizon_error.py --run RUN_DIR --horizons 1 5 10 20 30
+    python benchmarks/model_horizon_error.py --run VIN_RUN --episodes-of VIN_RUN MLP_RUN
 
 Takes the run's newest checkpoint: its model was fitted before the last trial, so the last
-trial's episode is data the model has never seen. From every ``--stride``-th state of that
-episode the model replays the episode's own actions open loop, each planning member on its
+trial's episode is data the model has never seen. ``--episodes-of`` replays the last trial of
+each run named instead (runs of the same task; another run's trials are all unseen by this
+model), so that two models can be scored on the same held-out episodes. From every
+``--stride``-th state of each episode the model replays the episode's own actions open loop, each planning member on its
 own (mean predictions, no sampling), and the predicted return of the next k steps (the task's
 reward function on the predicted states) is compared with the true one. Reported per k:
 the mean true k-step return, the members' mean absolute error, the error of the members'
@@ -54,6 +57,8 @@ def main() -> None:
     parser.add_argument("--run", type=Path, required=True)
     parser.add_argument("--horizons", type=int, nargs="+", default=[1, 5, 10, 20, 30])
     parser.add_argument("--stride", type=int, default=5, help="start an open-loop replay every this many steps")
+    parser.add_argument("--episodes-of", type=Path, nargs="+", default=None,
+                        help="score on the last trial of each of these runs (default: the run's own)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "model_horizon_error")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -71,20 +76,30 @@ def main() -> None:
     model.load_state_dict(state["model"])
 
     length = cfg.trial_length or env.spec.max_episode_steps  # as the trainer's trials
-    episode = slice(len(data.obs) - length, len(data.obs))
-    obs = torch.as_tensor(data.obs[episode], dtype=torch.float32)
-    action = torch.as_tensor(data.action[episode], dtype=torch.float32)
-    true_rewards = task.reward_fn(obs, action, torch.as_tensor(data.next_obs[episode], dtype=torch.float32))
     longest = max(args.horizons)
-    starts = torch.arange(0, length - longest + 1, args.stride)
-    windows = starts[:, None] + torch.arange(longest)  # [S, longest]
-    true_cumulative = true_rewards[windows].cumsum(-1)  # [S, longest]
+    sources = args.episodes_of or [args.run]
+    obs_starts, action_windows, true_windows = [], [], []
+    for source in sources:
+        if load_config(source / "config.yaml", ["video_every=0", "progress=false"]).task != cfg.task:
+            parser.error(f"--episodes-of {source}: not a run of task {cfg.task!r}")
+        episodes = data if source == args.run else ReplayBuffer.load(source / "buffer.npz").transitions()
+        episode = slice(len(episodes.obs) - length, len(episodes.obs))
+        obs = torch.as_tensor(episodes.obs[episode], dtype=torch.float32)
+        action = torch.as_tensor(episodes.action[episode], dtype=torch.float32)
+        true_rewards = task.reward_fn(obs, action, torch.as_tensor(episodes.next_obs[episode], dtype=torch.float32))
+        starts = torch.arange(0, length - longest + 1, args.stride)
+        windows = starts[:, None] + torch.arange(longest)  # [S, longest]
+        obs_starts.append(obs[starts])
+        action_windows.append(action[windows])
+        true_windows.append(true_rewards[windows].cumsum(-1))  # [S, longest]
+    start_obs, window_actions = torch.cat(obs_starts), torch.cat(action_windows)
+    true_cumulative = torch.cat(true_windows)
 
     precisions = sorted({cfg.planner.precision, "float32"})
     rows = []
     for precision in precisions:
         network = model.planning_view(getattr(torch, precision))
-        predicted = open_loop_returns(network, task, obs[starts], action[windows], longest)
+        predicted = open_loop_returns(network, task, start_obs, window_actions, longest)
         for k in args.horizons:
             truth, guess = true_cumulative[:, k - 1], predicted[..., k - 1]
             average = guess.mean(0)
@@ -93,14 +108,16 @@ def main() -> None:
                          "average_abs_error": (average - truth).abs().mean().item(),
                          "correlation": float(np.corrcoef(average.numpy(), truth.numpy())[0, 1])})
 
-    print(f"checkpoint {path.name} of {args.run}: its last trial's {length} steps, {len(starts)} starts\n")
+    print(f"checkpoint {path.name} of {args.run}: the last trial ({length} steps) of {len(sources)} run(s), "
+          f"{len(start_obs)} starts\n")
     print(f"{'precision':<10} {'k':>3} {'true k-step return':>19} {'member |err|':>13} {'average |err|':>14} "
           f"{'corr':>6}")
     for row in rows:
         print(f"{row['precision']:<10} {row['k']:>3} {row['true_return_mean']:>19.2f} {row['member_abs_error']:>13.2f} "
               f"{row['average_abs_error']:>14.2f} {row['correlation']:>6.3f}")
     (args.out / "model_horizon_error.json").write_text(json.dumps(
-        {"run": str(args.run), "checkpoint": path.name, "episode_steps": length, "starts": len(starts),
+        {"run": str(args.run), "checkpoint": path.name, "episodes_of": [str(s) for s in sources],
+         "episode_steps": length, "starts": len(start_obs),
          "rows": rows}, indent=1))
 
 

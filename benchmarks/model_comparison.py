@@ -1,0 +1,99 @@
+"""Two (or more) dynamics models under the same planner, side by side: learning and multi-step accuracy.
+
+    python benchmarks/model_comparison.py --runs VIN=OUT_VIN MLP=OUT_MLP --threshold 150 \
+        --window 11 15 --out benchmarks/out/vin_vs_mlp
+
+Each ``OUT_*`` is a ``benchmarks/learning_curve.py`` output (its ``results.json``: one run per
+seed). Per label and seed: the mean return over ``--window``, the first trial whose return
+reaches ``--threshold``, the first trial the env counts as a success (where it reports
+``eval/success``), and the open-loop k-step return error of the run's final model
+(``benchmarks/model_horizon_error.py``) on the same held-out episodes for every label: the
+last trial of each label's run of that seed (no model saw another run's trials, and its own
+last trial came after its last fit). The error is the members' average's mean absolute error
+relative to the mean absolute true k-step return. Prints a table; writes ``OUT/comparison.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def first_trial(rows: list[dict], test) -> int | None:
+    return next((row["trial"] for row in rows if row["trial"] >= 1 and test(row)), None)
+
+
+def horizon_errors(run: str, episodes: list[str], horizons: list[int]) -> dict[int, float]:
+    with tempfile.TemporaryDirectory() as out:
+        subprocess.run([sys.executable, str(ROOT / "benchmarks" / "model_horizon_error.py"), "--run", run,
+                        "--episodes-of", *episodes, "--horizons", *map(str, horizons), "--out", out],
+                       check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        rows = json.loads((Path(out) / "model_horizon_error.json").read_text())["rows"]
+    return {row["k"]: 100 * row["average_abs_error"] / max(abs(row["true_return_mean"]), 1e-9)
+            for row in rows if row["precision"] == "float32"}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", nargs="+", required=True, help="LABEL=learning_curve output directory")
+    parser.add_argument("--threshold", type=float, default=None, help="a return to reach (first trial at or above)")
+    parser.add_argument("--window", type=int, nargs=2, default=[11, 15])
+    parser.add_argument("--horizons", type=int, nargs="+", default=[1, 10, 20, 30])
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "model_comparison")
+    args = parser.parse_args()
+    labelled = {}
+    for item in args.runs:
+        label, _, directory = item.partition("=")
+        if not directory:
+            parser.error(f"--runs {item!r}: expected LABEL=DIRECTORY")
+        labelled[label] = {r["seed"]: r for r in json.loads((Path(directory) / "results.json").read_text())["runs"]}
+    seeds = sorted(set.intersection(*(set(runs) for runs in labelled.values())))
+    table = []
+    for seed in seeds:
+        episodes = [labelled[label][seed]["run_dir"] for label in labelled]
+        for label, runs in labelled.items():
+            run = runs[seed]
+            rows = run["trials"]
+            window = [r["eval/return"] for r in rows if args.window[0] <= r["trial"] <= args.window[1]]
+            table.append({
+                "label": label, "seed": seed, "run_dir": run["run_dir"],
+                "window_mean": float(np.mean(window)) if len(window) == args.window[1] - args.window[0] + 1 else None,
+                "first_at_threshold": None if args.threshold is None else first_trial(
+                    rows, lambda r: r["eval/return"] >= args.threshold),
+                "first_success": first_trial(rows, lambda r: r.get("eval/success", 0) >= 1),
+                "returns": [r["eval/return"] for r in rows],
+                "k_step_error_percent": horizon_errors(run["run_dir"], episodes, args.horizons),
+                "plan_ms_per_step": float(np.median([r["time/plan_ms_per_step"] for r in rows if r["trial"] >= 1])),
+            })
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "comparison.json").write_text(json.dumps({"window": args.window, "threshold": args.threshold,
+                                                          "table": table}, indent=1))
+    ks = args.horizons
+    header = (f"{'model':<8} {'seed':>4} {f'mean {args.window[0]}-{args.window[1]}':>11} {'first >= thr':>12} "
+              f"{'first success':>13} " + " ".join(f"{f'err% k={k}':>10}" for k in ks) + f" {'plan ms':>8}")
+    print(header)
+    for row in table:
+        cells = [f"{row['label']:<8}", f"{row['seed']:>4}",
+                 f"{'n/a' if row['window_mean'] is None else format(row['window_mean'], '.1f'):>11}",
+                 f"{str(row['first_at_threshold'] if row['first_at_threshold'] is not None else 'never'):>12}",
+                 f"{str(row['first_success'] if row['first_success'] is not None else 'never'):>13}"]
+        cells += [f"{row['k_step_error_percent'][k]:>10.1f}" for k in ks]
+        print(" ".join(cells) + f" {row['plan_ms_per_step']:>8.1f}")
+    for label in labelled:
+        mine = [r for r in table if r["label"] == label]
+        errors = {k: np.median([r["k_step_error_percent"][k] for r in mine]) for k in ks}
+        means = [r["window_mean"] for r in mine if r["window_mean"] is not None]
+        print(f"{label}: median over seeds of the window mean {np.median(means) if means else float('nan'):.1f}; "
+              + ", ".join(f"k={k} error {errors[k]:.1f}%" for k in ks))
+
+
+if __name__ == "__main__":
+    main()
