@@ -53,6 +53,10 @@ class ModelConfig:
     """Weight of the regulariser that keeps learned log-variance bounds tight."""
     lr: float = 1e-3
     weight_decay: float = 5e-5
+    layer_weight_decay: list[float] | None = None
+    """Weight decay per layer, the hidden layers' then the output layer's (num_layers + 1
+    values; Chua et al.'s half-cheetah: 2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4); replaces
+    weight_decay where given. The Gaussian-MLP ensembles only."""
     batch_size: int = 32
     max_epochs: int = 50
     holdout_ratio: float = 0.1
@@ -310,6 +314,14 @@ def validate(cfg: Config) -> Config:
     _check(m.num_elites is None or m.num_elites >= 1, "model.num_elites", "must be at least 1")
     _check(0.0 < m.holdout_ratio < 1.0, "model.holdout_ratio", "must be in (0, 1)")
     _check(m.lr > 0, "model.lr", "must be positive")
+    _check(m.weight_decay >= 0, "model.weight_decay", f"must be at least 0, got {m.weight_decay}")
+    if m.layer_weight_decay is not None:
+        _check(m.type in ("PE", "P", "DE", "D"), "model.layer_weight_decay",
+               f"applies to the Gaussian-MLP ensembles (PE, P, DE, D), not model.type={m.type}")
+        _check(len(m.layer_weight_decay) == m.num_layers + 1, "model.layer_weight_decay",
+               f"needs num_layers + 1 = {m.num_layers + 1} values (hidden layers, then the output layer), "
+               f"got {len(m.layer_weight_decay)}")
+        _check(all(d >= 0 for d in m.layer_weight_decay), "model.layer_weight_decay", "values must be at least 0")
     _check(m.init_min_logvar < m.init_max_logvar, "model.init_min_logvar",
            "must be below model.init_max_logvar")
     _check(p.elites <= p.population, "planner.elites",

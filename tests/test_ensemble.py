@@ -125,3 +125,27 @@ def test_planning_network_matches_for_every_activation(activation):
     expected, _ = model.predict_delta(obs, action, model.elites)
     mean, _ = model.planning_network()(torch.cat([obs, action], dim=-1))
     torch.testing.assert_close(mean, expected, atol=1e-5, rtol=1e-5)
+
+
+def test_layer_weight_decay_shrinks_each_layer_by_its_own_rate():
+    """One Adam step with no gradient from the data moves a layer only where its decay is
+    non-zero (coupled L2 adds d * W to its gradient); the decays map to the hidden layers, then
+    the output layer, in order."""
+    from pets.config import ModelConfig
+    from pets.models.ensemble import EnsembleModel
+
+    cfg = ModelConfig(ensemble_size=2, hidden_size=8, num_layers=2, layer_weight_decay=[0.0, 0.1, 0.0])
+    model = EnsembleModel(3, 1, cfg)
+    optimizer = model._optimizer()
+    weights = model.ensemble.weight_parameters()
+    assert [g["weight_decay"] for g in optimizer.param_groups[:3]] == [0.0, 0.1, 0.0]
+    before = [w.detach().clone() for w in weights]
+    for p in model.ensemble.parameters():
+        p.grad = torch.zeros_like(p)
+    optimizer.step()
+    moved = [not torch.equal(b, w.detach()) for b, w in zip(before, weights)]
+    assert moved == [False, True, False]
+    # Adam's first step moves every decayed entry by lr against its sign.
+    torch.testing.assert_close(weights[1].detach(), before[1] - cfg.lr * before[1].sign(), atol=1e-6, rtol=0)
+    with pytest.raises(ValueError, match="layer_weight_decay has 2 values"):
+        EnsembleModel(3, 1, ModelConfig(num_layers=2, layer_weight_decay=[0.0, 0.1]))._optimizer()

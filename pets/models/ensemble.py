@@ -267,8 +267,15 @@ class EnsembleModel(nn.Module):
         others = [p for p in self.ensemble.parameters() if id(p) not in weight_ids and p.requires_grad]
         # The fused kernel updates every tensor in one call; on CPU, where a batch-32 step is
         # mostly per-op overhead, that took a half-cheetah step (5 x 4x200) from 5.5 to 3.9 ms.
-        return torch.optim.Adam([{"params": weights, "weight_decay": self.cfg.weight_decay},
-                                 {"params": others, "weight_decay": 0.0}], lr=self.cfg.lr, fused=True)
+        decays = self.cfg.layer_weight_decay
+        if decays is None:
+            groups = [{"params": weights, "weight_decay": self.cfg.weight_decay}]
+        else:
+            if len(decays) != len(weights):
+                raise ValueError(f"model.layer_weight_decay has {len(decays)} values; this model has {len(weights)} "
+                                 "weight layers (num_layers hidden and the output)")
+            groups = [{"params": [w], "weight_decay": float(d)} for w, d in zip(weights, decays)]
+        return torch.optim.Adam([*groups, {"params": others, "weight_decay": 0.0}], lr=self.cfg.lr, fused=True)
 
     def _merge_best(self, best_state: dict[str, Tensor], improved: Tensor) -> dict[str, Tensor]:
         """Take the current weights of the members that improved; keep the rest."""
