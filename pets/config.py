@@ -58,6 +58,12 @@ class ModelConfig:
     values; Chua et al.'s half-cheetah: 2.5e-5, 5e-5, 7.5e-5, 7.5e-5, 1e-4); replaces
     weight_decay where given. The Gaussian-MLP ensembles only."""
     batch_size: int = 32
+    rollout_steps: int = 1
+    """Training loss over this many steps of each member's own open-loop prediction: from a
+    true state, the member steps its mean along the stored actions and is scored (NLL) at
+    every step against the true next state; 1 is the one-step loss. Sequences never cross an
+    episode's end; early stopping and elites stay on the one-step holdout error. Models that
+    learn the reward or termination use 1."""
     max_epochs: int = 50
     holdout_ratio: float = 0.1
     patience: int = 5
@@ -314,6 +320,7 @@ def validate(cfg: Config) -> Config:
     _check(m.num_elites is None or m.num_elites >= 1, "model.num_elites", "must be at least 1")
     _check(0.0 < m.holdout_ratio < 1.0, "model.holdout_ratio", "must be in (0, 1)")
     _check(m.lr > 0, "model.lr", "must be positive")
+    _check(m.rollout_steps >= 1, "model.rollout_steps", f"must be at least 1, got {m.rollout_steps}")
     _check(m.weight_decay >= 0, "model.weight_decay", f"must be at least 0, got {m.weight_decay}")
     if m.layer_weight_decay is not None:
         _check(m.type in ("PE", "P", "DE", "D"), "model.layer_weight_decay",

@@ -149,3 +149,70 @@ def test_layer_weight_decay_shrinks_each_layer_by_its_own_rate():
     torch.testing.assert_close(weights[1].detach(), before[1] - cfg.lr * before[1].sign(), atol=1e-6, rtol=0)
     with pytest.raises(ValueError, match="layer_weight_decay has 2 values"):
         EnsembleModel(3, 1, ModelConfig(num_layers=2, layer_weight_decay=[0.0, 0.1]))._optimizer()
+
+
+def _chain(n_episodes=3, length=6, obs_dim=2, seed=0):
+    """Transitions of a few episodes of a made-up linear system (consecutive within each)."""
+    import numpy as np
+
+    from pets.models.base import Transitions
+
+    rng = np.random.default_rng(seed)
+    obs, action, next_obs = [], [], []
+    for _ in range(n_episodes):
+        x = rng.normal(size=obs_dim).astype(np.float32)
+        for _ in range(length):
+            a = rng.uniform(-1, 1, size=1).astype(np.float32)
+            nxt = (0.9 * x + 0.1 * a).astype(np.float32)
+            obs.append(x), action.append(a), next_obs.append(nxt)
+            x = nxt
+    n = len(obs)
+    return Transitions(np.array(obs), np.array(action), np.array(next_obs), np.zeros(n, np.float32),
+                       np.zeros(n, bool))
+
+
+def test_rollout_starts_stay_inside_episodes_and_the_training_split():
+    import numpy as np
+
+    from pets.models.ensemble import rollout_starts
+
+    data = _chain(n_episodes=3, length=6)
+    train = np.ones(18, bool)
+    train[8] = False  # a held-out transition inside episode 2 (rows 6-11)
+    starts = rollout_starts(data, train, 3)
+    expected = [i for i in range(16)
+                if i // 6 == (i + 2) // 6 and all(train[i:i + 3])]  # the loop: same episode, all trained on
+    assert starts.tolist() == expected == [0, 1, 2, 3, 9, 12, 13, 14, 15]
+    assert rollout_starts(data, train, 1).tolist() == np.flatnonzero(train).tolist()
+
+
+def test_rollout_loss_is_the_one_step_loss_at_one_step_and_a_loop_at_three():
+    from pets.config import ModelConfig
+    from pets.models.ensemble import EnsembleModel
+    from pets.models.gaussian_mlp import ensemble_loss
+
+    data = _chain()
+    model = EnsembleModel(2, 1, ModelConfig(ensemble_size=2, hidden_size=8, num_layers=2, normalize_targets=True))
+    obs, action, next_obs = (torch.as_tensor(v) for v in (data.obs, data.action, data.next_obs))
+    model.input_normalizer.fit(model.inputs_raw(obs, action))
+    model.target_normalizer.fit(next_obs - obs)
+    rows = torch.tensor([[0, 7, 12], [1, 2, 13]])  # [members, B] sequence starts
+    one_step = model.ensemble.loss(model.inputs(obs, action)[rows], model.target_normalizer(next_obs - obs)[rows])
+    torch.testing.assert_close(model._rollout_loss(rows, obs, action, next_obs, 1), one_step)
+    # Three steps by hand: each member, each start, its own mean fed back.
+    shift, scale = model.target_normalizer.mean, model.target_normalizer.std
+    total = 0.0
+    state = obs[rows]
+    for j in range(3):
+        mean, logvar = model.ensemble(model.inputs(state, action[rows + j]))
+        target = (next_obs[rows + j] - state - shift) / scale
+        total = total + ensemble_loss(mean, logvar, target, model.ensemble.min_logvar, model.ensemble.max_logvar, 0.01)
+        state = state + (mean * scale + shift)
+    torch.testing.assert_close(model._rollout_loss(rows, obs, action, next_obs, 3), total / 3)
+    # And it trains: a fit with rollout_steps=3 runs and lowers the three-step loss.
+    import numpy as np
+
+    cfg = ModelConfig(ensemble_size=2, hidden_size=16, num_layers=2, rollout_steps=3, max_epochs=40, patience=40,
+                      normalize_targets=True, lr=0.01)
+    history = EnsembleModel(2, 1, cfg).fit(_chain(n_episodes=8, length=10), np.random.default_rng(0))
+    assert history[-1]["model/train_loss"] < history[0]["model/train_loss"] - 1.0

@@ -26,6 +26,11 @@ def ensemble_for_task(obs_dim: int, act_dim: int, cfg: ModelConfig, task: Task, 
                       dt: float | None = None) -> EnsembleModel:
     """The Gaussian-MLP ensemble (members and outputs from ``cfg.type``); it learns the reward
     (and, if asked, the termination) where the task has no function for it."""
+    learns = task.reward_fn is None or (task.termination_fn is None and cfg.learn_termination)
+    if cfg.rollout_steps > 1 and learns:
+        raise UnsupportedTaskError(f"task {task.name!r}: model.rollout_steps={cfg.rollout_steps} rolls the model out "
+                                   "on its own states, which needs the task's reward (and termination) function; "
+                                   "this task has none, so the model learns it: use model.rollout_steps=1")
     return EnsembleModel(obs_dim, act_dim, cfg, task.obs_preprocess, learn_reward=task.reward_fn is None,
                          learn_termination=task.termination_fn is None and cfg.learn_termination,
                          static_obs=task.static_obs, holdout_salt=seed)

@@ -18,7 +18,7 @@ from torch import Tensor, nn
 
 from pets.config import ModelConfig
 from pets.models.base import Transitions
-from pets.models.gaussian_mlp import GaussianEnsemble, PlanningNetwork, gaussian_nll
+from pets.models.gaussian_mlp import GaussianEnsemble, PlanningNetwork, ensemble_loss, gaussian_nll
 
 
 class Normalizer(nn.Module):
@@ -81,6 +81,22 @@ def holdout_mask(n: int, ratio: float, salt: int = 0) -> np.ndarray:
     if n < 2:
         mask[:] = False
     return mask
+
+
+def rollout_starts(data: Transitions, train: np.ndarray, steps: int) -> np.ndarray:
+    """Indices ``i`` where transitions ``i .. i + steps - 1`` are all in the training split
+    (``train [N]`` bool) and follow each other within one episode (each one's next observation is
+    the following one's observation, and none terminates before the last)."""
+    n = len(data.obs)
+    if n < steps:
+        return np.zeros(0, dtype=np.int64)
+    joined = np.all(data.next_obs[:-1] == data.obs[1:], axis=-1)  # [N - 1]: i and i + 1 are consecutive
+    if data.terminated is not None:
+        joined &= ~np.asarray(data.terminated[:-1], dtype=bool).reshape(-1)
+    ok = train[: n - steps + 1].copy()
+    for j in range(1, steps):
+        ok &= train[j: n - steps + 1 + j] & joined[j - 1: n - steps + j]
+    return np.flatnonzero(ok)
 
 
 class EnsembleModel(nn.Module):
@@ -180,11 +196,19 @@ class EnsembleModel(nn.Module):
         x = self.inputs(obs, action).detach()
         target = self.target_normalizer(target).detach()
         members = self.ensemble.members
+        steps, pool = cfg.rollout_steps, train  # pool: the rows (sequence starts) batches are drawn from
+        if steps > 1:
+            if self.learn_reward or self.learn_termination:
+                raise ValueError("model.rollout_steps > 1 needs the task's reward and termination functions: "
+                                 "this model learns them")
+            pool = rollout_starts(data, ~mask, steps)
+            if len(pool) == 0:  # no run of that many consecutive training transitions yet
+                steps, pool = 1, train
+            next_obs = torch.as_tensor(data.next_obs, dtype=torch.float32, device=device)
         if cfg.bootstrap and members > 1:
-            member_rows = generator.integers(0, len(train), size=(members, len(train)))
-            member_rows = train[member_rows]
+            member_rows = pool[generator.integers(0, len(pool), size=(members, len(pool)))]
         else:
-            member_rows = np.broadcast_to(train, (members, len(train))).copy()
+            member_rows = np.broadcast_to(pool, (members, len(pool))).copy()
 
         optimizer = self._optimizer()
         best_mse = torch.full((members,), float("inf"))
@@ -199,7 +223,10 @@ class EnsembleModel(nn.Module):
             shuffled = generator.permuted(member_rows, axis=1)
             for start in range(0, shuffled.shape[1], cfg.batch_size):
                 rows = torch.as_tensor(shuffled[:, start:start + cfg.batch_size], device=device)
-                loss = self.ensemble.loss(x[rows], target[rows], cfg.logvar_bound_coef)
+                if steps == 1:
+                    loss = self.ensemble.loss(x[rows], target[rows], cfg.logvar_bound_coef)
+                else:
+                    loss = self._rollout_loss(rows, obs, action, next_obs, steps)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(
                         f"model training produced a non-finite loss ({loss.item()}) at epoch "
@@ -228,6 +255,23 @@ class EnsembleModel(nn.Module):
         history[-1] |= {"model/holdout_mse_best": mse.mean().item(), "model/holdout_nll_best": nll.mean().item()}
         history[-1] |= self._final_metrics(x, target, train, holdout if n_holdout else train)
         return history
+
+    def _rollout_loss(self, rows: Tensor, obs: Tensor, action: Tensor, next_obs: Tensor, steps: int) -> Tensor:
+        """The mean over ``steps`` of the ensemble loss along each member's own open-loop
+        prediction from ``obs[rows]`` (``rows [members, B]`` sequence starts): at step j the input
+        is the member's predicted state, the target the true next state's difference from it."""
+        shift, scale = self.target_normalizer.mean, self.target_normalizer.std
+        dims = self.predicted_dims.to(obs.device) if self.predicted_dims is not None else None
+        state, total = obs[rows], 0.0
+        for j in range(steps):
+            mean, logvar = self.ensemble(self.inputs(state, action[rows + j]))
+            gap = next_obs[rows + j] - state
+            target = ((gap if dims is None else gap[..., dims]) - shift) / scale
+            total = total + ensemble_loss(mean, logvar, target, self.ensemble.min_logvar, self.ensemble.max_logvar,
+                                          self.cfg.logvar_bound_coef)
+            delta = mean * scale + shift
+            state = state + delta if dims is None else state.index_add(-1, dims, delta)
+        return total / steps
 
     @torch.no_grad()
     def _final_metrics(self, x: Tensor, target: Tensor, train: np.ndarray, holdout: np.ndarray) -> dict[str, float]:
