@@ -10,7 +10,8 @@ reaches ``--threshold``, the first trial the env counts as a success (where it r
 (``benchmarks/model_horizon_error.py``) on the same held-out episodes for every label: the
 last trial of each label's run of that seed (no model saw another run's trials, and its own
 last trial came after its last fit). The error is the members' average's mean absolute error
-relative to the mean absolute true k-step return. Prints a table; writes ``OUT/comparison.json``.
+relative to the mean absolute true k-step return. Prints a table; writes ``OUT/comparison.json``
+and, with matplotlib, ``OUT/returns.png`` (return per trial, every seed, per label).
 """
 
 from __future__ import annotations
@@ -39,6 +40,33 @@ def horizon_errors(run: str, episodes: list[str], horizons: list[int]) -> dict[i
         rows = json.loads((Path(out) / "model_horizon_error.json").read_text())["rows"]
     return {row["k"]: 100 * row["average_abs_error"] / max(abs(row["true_return_mean"]), 1e-9)
             for row in rows if row["precision"] == "float32"}
+
+
+def plot(table: list[dict], out: Path, threshold: float | None) -> None:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib is not installed (pip install -e '.[plot]'): no plot written")
+        return
+    fig, ax = plt.subplots(figsize=(7, 4))
+    colours = {}
+    for row in table:
+        first = row["label"] not in colours  # one legend entry per label
+        colour = colours.setdefault(row["label"], f"C{len(colours)}")
+        ax.plot(range(len(row["returns"])), row["returns"], color=colour, alpha=0.8, marker=".",
+                label=row["label"] if first else None)
+    if threshold is not None:
+        ax.axhline(threshold, color="grey", linestyle=":", linewidth=1)
+    ax.set_xlabel("trial (0: random actions)")
+    ax.set_ylabel("return")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
 
 
 def main() -> None:
@@ -87,6 +115,7 @@ def main() -> None:
                  f"{str(row['first_success'] if row['first_success'] is not None else 'never'):>13}"]
         cells += [f"{row['k_step_error_percent'][k]:>10.1f}" for k in ks]
         print(" ".join(cells) + f" {row['plan_ms_per_step']:>8.1f}")
+    plot(table, args.out / "returns.png", args.threshold)
     for label in labelled:
         mine = [r for r in table if r["label"] == label]
         errors = {k: np.median([r["k_step_error_percent"][k] for r in mine]) for k in ks}
