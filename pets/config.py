@@ -160,6 +160,11 @@ class PilcoConfig:
     squash: str = "sin"
     """The squashing into the action bounds: sin (``u_max sin u``) or gsat (the MATLAB
     reference's ``u_max (9 sin u + sin 3u) / 8``); both with exact moments."""
+    constraint_cost: float = 1.0
+    """On a task with state constraints (cartpole_pilco_wall): PILCO's cost of a predicted state
+    adds this times its probability of breaking them, so that policy search sees the constraint
+    as a high-cost region (the baseline of Kamthe & Deisenroth, 2018); 1 is the saturating cost's
+    maximum, the cost of every step after a violation ends the trial."""
     propagate_noise: bool = True
     """Add the GP's noise variance to the predicted state at every step of policy search (noise
     as process noise). False propagates the latent function's variance only, as the MATLAB
@@ -273,6 +278,8 @@ def validate(cfg: Config) -> Config:
     _check(g.tolerance > 0, "gp_mpc.tolerance", f"must be positive, got {g.tolerance}")
     _check(cfg.pilco.policy in ("rbf", "linear"), "pilco.policy", f"must be rbf or linear, got {cfg.pilco.policy!r}")
     _check(cfg.pilco.squash in ("sin", "gsat"), "pilco.squash", f"must be sin or gsat, got {cfg.pilco.squash!r}")
+    _check(cfg.pilco.constraint_cost >= 0, "pilco.constraint_cost",
+           f"must be at least 0, got {cfg.pilco.constraint_cost}")
     _check(cfg.pilco.centres >= 1, "pilco.centres", f"must be at least 1, got {cfg.pilco.centres}")
     _check(cfg.pilco.iterations >= 1, "pilco.iterations", f"must be at least 1, got {cfg.pilco.iterations}")
     _check(cfg.pilco.restarts >= 0, "pilco.restarts", f"must be at least 0, got {cfg.pilco.restarts}")

@@ -87,3 +87,17 @@ def gaussian_box_margins(mean: Tensor, std: Tensor, constraints: Sequence[BoxCon
         if upper is not None:
             columns.append(upper - mean[..., index] - spread)
     return torch.stack(columns, -1) if columns else mean[..., :0]
+
+
+def gaussian_box_violation_probability(mean: Tensor, std: Tensor, constraints: Sequence[BoxConstraint]) -> Tensor:
+    """``sum`` over the bounds given of ``P(x_i`` beyond it``)`` for ``x ~ N(mean, diag(std^2))``,
+    ``[...]``: the probability of a violation where the bounds cannot be broken at once (one
+    entry's lower and upper), an upper bound on it otherwise. mean, std ``[..., obs_dim]``."""
+    total = torch.zeros_like(mean[..., 0])
+    for index, lower, upper in constraints:
+        scale = std[..., index].clamp_min(1e-12) * 2**0.5
+        if lower is not None:
+            total = total + 0.5 * torch.erfc((mean[..., index] - lower) / scale)
+        if upper is not None:
+            total = total + 0.5 * torch.erfc((upper - mean[..., index]) / scale)
+    return total

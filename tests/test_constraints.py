@@ -4,6 +4,7 @@ plan, the cart-pole wall ending a trial, and the config keys."""
 
 import json
 import math
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -322,3 +323,41 @@ def test_an_averaged_plan_that_breaks_the_constraint_is_not_executed(monkeypatch
     cfg_free = PlannerConfig(optimizer="cem", horizon=3, propagation="ts_inf", particles=1)
     free = MPCAgent(SquaredPush(), task, cfg_free, np.array([-1.0]), np.array([1.0]), torch.Generator().manual_seed(0))
     assert torch.equal(free.plan(np.zeros(1)), torch.zeros(3, 1))  # without the constraint: the mean, as returned
+
+
+def test_pilco_wall_cost_adds_the_violation_probability_against_monte_carlo():
+    """PILCO's wall cost on a Gaussian state: the saturating cost plus the weight times the
+    probability of being beyond the bounds, checked against 200k samples (a lower and an upper
+    bound on two entries)."""
+    from pets.constraints import gaussian_box_violation_probability
+    from pets.control.pilco import saturating_cost, with_constraint_cost
+    from pets.models.moments import Gaussian
+
+    g = torch.Generator().manual_seed(0)
+    mean = torch.tensor([-0.5, 2.8, 0.3, -0.4], dtype=torch.float64)
+    A = torch.randn(4, 4, generator=g, dtype=torch.float64)
+    cov = 0.1 * A @ A.T + 0.01 * torch.eye(4, dtype=torch.float64)
+    constraints = ((0, -0.7, None), (2, None, 0.5))
+    task = get_task("cartpole_pilco_wall")
+    target, weight = task.saturating_cost
+    plain = saturating_cost(task.angles, target, weight)
+    walled = with_constraint_cost(plain, constraints, 2.0)
+    state = Gaussian(mean, cov)
+    x = mean + torch.randn(200_000, 4, generator=g, dtype=torch.float64) @ torch.linalg.cholesky(cov).T
+    beyond = ((x[:, 0] < -0.7).double() + (x[:, 2] > 0.5).double()).mean()
+    probability = gaussian_box_violation_probability(mean, cov.diagonal().sqrt(), constraints)
+    assert abs(probability - beyond) < 0.005 and 0.05 < probability < 0.9
+    torch.testing.assert_close(walled(state) - plain(state), 2.0 * probability)
+
+
+def test_pilco_runs_on_the_wall_task_with_the_wall_as_cost(tmp_path):
+    import train
+
+    config = str(Path(__file__).parents[1] / "configs" / "cartpole_pilco_wall_pilco.yaml")
+    small = ["trials=1", "trial_length=10", "pilco.iterations=3", "pilco.centres=5", "model.gp_iterations=5",
+             "progress=false", f"run_dir={tmp_path}"]
+    assert train.main(["--config", config, *small]) == 0
+    (run_dir,) = tmp_path.iterdir()
+    rows = [json.loads(line) for line in (run_dir / "trials.jsonl").read_text().splitlines()]
+    assert [row["trial"] for row in rows] == [0, 1] and "eval/violation" in rows[1]
+    assert rows[1]["pilco/predicted_cost"] <= rows[1]["pilco/predicted_cost_before"]

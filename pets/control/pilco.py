@@ -21,6 +21,7 @@ import torch
 import torch.utils.checkpoint
 from torch import Tensor
 
+from pets.constraints import gaussian_box_violation_probability
 from pets.control.policies import LinearPolicy, RBFPolicy
 from pets.models.gp import ExactGP
 from pets.models.gp_dynamics import gp_input_index
@@ -70,6 +71,18 @@ def saturating_cost(angles: tuple[int, ...], target: Tensor, weight: Tensor) -> 
         return expected_saturating_cost(z.mean, z.cov, target, weight)
 
     return cost
+
+
+def with_constraint_cost(cost: Callable[[Gaussian], Tensor], constraints, weight: float
+                         ) -> Callable[[Gaussian], Tensor]:
+    """``cost(state) + weight * P(state breaks the box constraints)`` (the state's marginals,
+    ``pets.constraints.gaussian_box_violation_probability``): the constraint as a high-cost region."""
+
+    def total(state: Gaussian) -> Tensor:
+        std = state.cov.diagonal().clamp_min(0).sqrt()
+        return cost(state) + weight * gaussian_box_violation_probability(state.mean, std, constraints)
+
+    return total
 
 
 def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...],
@@ -161,6 +174,8 @@ class PILCOAgent:
         self.placed = False  # the centres are drawn from the start distribution at the first fit
         target, weight = task.saturating_cost
         self.cost = saturating_cost(self.angles, target, weight)
+        if task.constraints and cfg.constraint_cost > 0:
+            self.cost = with_constraint_cost(self.cost, task.constraints, cfg.constraint_cost)
         self.prediction: Prediction | None = None
 
     def _new_policy(self, start: Gaussian | None) -> torch.nn.Module:
