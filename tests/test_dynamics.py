@@ -125,6 +125,25 @@ def test_the_holdout_split_is_fixed_per_transition_across_fits():
     assert holdout_mask(2, 0.1).tolist().count(True) == 1 and not holdout_mask(1, 0.1).any()
 
 
+def test_a_blocked_holdout_keeps_whole_blocks_and_leaves_runs_for_multi_step_training():
+    from pets.models.ensemble import holdout_mask
+
+    mask = holdout_mask(20_000, 0.1, salt=1, block=10)
+    assert abs(mask.mean() - 0.1) < 0.005
+    blocks = mask.reshape(-1, 10)
+    assert np.all(blocks.all(1) | ~blocks.any(1))  # each block of 10 is held out whole or not at all
+    assert np.array_equal(mask[:5000], holdout_mask(5000, 0.1, salt=1, block=10))  # fixed as data grow
+
+    def share_of_training_runs(m, k=10):
+        ok = np.ones(len(m) - k + 1, bool)
+        for j in range(k):
+            ok &= ~m[j:len(m) - k + 1 + j]
+        return ok.mean()
+
+    # Spread one by one, a 10% holdout leaves few runs of 10 training transitions; in blocks, most.
+    assert share_of_training_runs(holdout_mask(20_000, 0.1, salt=1)) < 0.2 < 0.75 < share_of_training_runs(mask)
+
+
 def test_fit_trains_only_on_transitions_outside_the_holdout(monkeypatch):
     from pets.models.ensemble import holdout_mask
 

@@ -66,13 +66,15 @@ class EnsembleView:
         return obs.index_add(-1, self.predicted_dims, out[..., :k]), out[..., k:]
 
 
-def holdout_mask(n: int, ratio: float, salt: int = 0) -> np.ndarray:
+def holdout_mask(n: int, ratio: float, salt: int = 0, block: int = 1) -> np.ndarray:
     """``[n]`` bool: which of transitions ``0 .. n-1`` are held out for early stopping and the
-    choice of elites. Transition ``i``'s answer depends on ``i`` (and ``salt``) alone, so it is
-    the same in every fit however much data follows: no fit early-stops on data an earlier fit
-    trained on. A golden-ratio (Weyl) sequence spreads the held-out share evenly over time.
-    At least one transition is held out and one trained on once there are two."""
-    position = (np.arange(n) * 0.6180339887498949 + salt * 0.7548776662466927) % 1.0
+    choice of elites. Transition ``i``'s answer depends on ``i`` (and ``salt``, ``block``) alone,
+    so it is the same in every fit however much data follows: no fit early-stops on data an
+    earlier fit trained on. A golden-ratio (Weyl) sequence spreads the held-out share evenly
+    over time, in blocks of ``block`` consecutive transitions (whole blocks are held out, so
+    that multi-step training finds runs of training transitions). At least one transition is
+    held out and one trained on once there are two."""
+    position = ((np.arange(n) // block) * 0.6180339887498949 + salt * 0.7548776662466927) % 1.0
     mask = position < ratio
     if n >= 2 and not mask.any():
         mask[np.argmin(position)] = True
@@ -185,7 +187,9 @@ class EnsembleModel(nn.Module):
         action = torch.as_tensor(data.action, dtype=torch.float32, device=device)
         target = self.targets(data, obs)
         n = len(obs)
-        mask = holdout_mask(n, cfg.holdout_ratio, self.holdout_salt)
+        # Multi-step training holds out whole blocks of rollout_steps transitions (else a 10%
+        # holdout spread evenly leaves almost no run of 10 training transitions in a row).
+        mask = holdout_mask(n, cfg.holdout_ratio, self.holdout_salt, block=cfg.rollout_steps)
         holdout, train = np.flatnonzero(mask), np.flatnonzero(~mask)
         n_holdout = len(holdout)
 
@@ -205,6 +209,7 @@ class EnsembleModel(nn.Module):
             if len(pool) == 0:  # no run of that many consecutive training transitions yet
                 steps, pool = 1, train
             next_obs = torch.as_tensor(data.next_obs, dtype=torch.float32, device=device)
+        rollout_metrics = {"model/rollout_steps": float(steps), "model/rollout_starts": float(len(pool))}
         if cfg.bootstrap and members > 1:
             member_rows = pool[generator.integers(0, len(pool), size=(members, len(pool)))]
         else:
@@ -253,6 +258,8 @@ class EnsembleModel(nn.Module):
         mse, nll = self.evaluate(x[holdout], target[holdout]) if n_holdout else (best_mse, best_mse)
         self.elites.copy_(torch.argsort(mse)[: self.cfg.elites].to(device))
         history[-1] |= {"model/holdout_mse_best": mse.mean().item(), "model/holdout_nll_best": nll.mean().item()}
+        if cfg.rollout_steps > 1:
+            history[-1] |= rollout_metrics
         history[-1] |= self._final_metrics(x, target, train, holdout if n_holdout else train)
         return history
 
