@@ -96,7 +96,8 @@ def main() -> None:
                 "window_mean": float(np.mean(window)) if len(window) == args.window[1] - args.window[0] + 1 else None,
                 "first_at_threshold": None if args.threshold is None else first_trial(
                     rows, lambda r: r["eval/return"] >= args.threshold),
-                "first_success": first_trial(rows, lambda r: r.get("eval/success", 0) >= 1),
+                "first_success": first_trial(rows, lambda r: r["eval/success"] >= 1)
+                if any("eval/success" in r for r in rows) else "n/a",  # n/a: the env reports no success
                 "returns": [r["eval/return"] for r in rows],
                 "k_step_error_percent": horizon_errors(run["run_dir"], episodes, args.horizons),
                 "plan_ms_per_step": float(np.median([r["time/plan_ms_per_step"] for r in rows if r["trial"] >= 1])),
