@@ -32,10 +32,11 @@ def first_trial(rows: list[dict], test) -> int | None:
     return next((row["trial"] for row in rows if row["trial"] >= 1 and test(row)), None)
 
 
-def horizon_errors(run: str, episodes: list[str], horizons: list[int]) -> dict[int, float]:
+def horizon_errors(run: str, episodes: list[str], horizons: list[int], stride: int) -> dict[int, float]:
     with tempfile.TemporaryDirectory() as out:
         subprocess.run([sys.executable, str(ROOT / "benchmarks" / "model_horizon_error.py"), "--run", run,
-                        "--episodes-of", *episodes, "--horizons", *map(str, horizons), "--out", out],
+                        "--episodes-of", *episodes, "--horizons", *map(str, horizons), "--stride", str(stride),
+                        "--out", out],
                        check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
         rows = json.loads((Path(out) / "model_horizon_error.json").read_text())["rows"]
     return {row["k"]: 100 * row["average_abs_error"] / max(abs(row["true_return_mean"]), 1e-9)
@@ -75,6 +76,7 @@ def main() -> None:
     parser.add_argument("--threshold", type=float, default=None, help="a return to reach (first trial at or above)")
     parser.add_argument("--window", type=int, nargs=2, default=[11, 15])
     parser.add_argument("--horizons", type=int, nargs="+", default=[1, 10, 20, 30])
+    parser.add_argument("--stride", type=int, default=5, help="an open-loop start every this many steps")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "model_comparison")
     args = parser.parse_args()
     labelled = {}
@@ -99,7 +101,7 @@ def main() -> None:
                 "first_success": first_trial(rows, lambda r: r["eval/success"] >= 1)
                 if any("eval/success" in r for r in rows) else "n/a",  # n/a: the env reports no success
                 "returns": [r["eval/return"] for r in rows],
-                "k_step_error_percent": horizon_errors(run["run_dir"], episodes, args.horizons),
+                "k_step_error_percent": horizon_errors(run["run_dir"], episodes, args.horizons, args.stride),
                 "plan_ms_per_step": float(np.median([r["time/plan_ms_per_step"] for r in rows if r["trial"] >= 1])),
             })
     args.out.mkdir(parents=True, exist_ok=True)
