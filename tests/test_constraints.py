@@ -352,11 +352,10 @@ def test_pilco_wall_cost_adds_the_violation_probability_against_monte_carlo():
 
 def test_pilco_runs_on_the_wall_task_with_the_wall_as_cost(tmp_path):
     import train
+    from tests.test_pilco import TINY_PILCO
 
     config = str(Path(__file__).parents[1] / "configs" / "cartpole_pilco_wall_pilco.yaml")
-    small = ["trials=1", "trial_length=10", "pilco.iterations=3", "pilco.centres=5", "model.gp_iterations=5",
-             "progress=false", f"run_dir={tmp_path}"]
-    assert train.main(["--config", config, *small]) == 0
+    assert train.main(["--config", config, *TINY_PILCO, f"run_dir={tmp_path}"]) == 0
     (run_dir,) = tmp_path.iterdir()
     rows = [json.loads(line) for line in (run_dir / "trials.jsonl").read_text().splitlines()]
     assert [row["trial"] for row in rows] == [0, 1] and "eval/violation" in rows[1]

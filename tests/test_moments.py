@@ -1,6 +1,7 @@
 """Exact Gaussian moments of sin/cos, the sine squash and the saturating cost (pets/models/moments.py)
 against 1e5-sample Monte Carlo, and their gradients against finite differences."""
 
+import pytest
 import torch
 
 from pets.models.moments import expected_saturating_cost, gsat, gsat_squash, sin_squash, trig_augment
@@ -33,38 +34,31 @@ def test_trig_augmentation_matches_monte_carlo():
     assert ((exact.cov - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.02
 
 
-def test_sine_squash_matches_monte_carlo():
+@pytest.mark.parametrize("squash, moments", [(lambda u, u_max: u_max * torch.sin(u), sin_squash),
+                                             (gsat, gsat_squash)], ids=["sin", "gsat"])
+def test_squash_matches_monte_carlo(squash, moments):
+    """``u_max sin u`` and the reference's gSat, ``u_max (9 sin u + sin 3u) / 8``, at two
+    correlated inputs wide enough to saturate."""
     mean, cov, u = gaussian(1, 2, spread=1.5)
     u_max = torch.tensor([10.0, 2.0], dtype=torch.float64)
-    exact, cross = sin_squash(mean, cov, u_max)
-    squashed = u_max * torch.sin(u)
+    exact, cross = moments(mean, cov, u_max)
+    squashed = squash(u, u_max)
     mc_mean, mc_cov = sample_moments(squashed)
     mc_cross = (u - u.mean(0)).T @ (squashed - mc_mean) / N
     scale = mc_cov.diagonal().sqrt()
     assert ((exact.mean - mc_mean).abs() / scale).max() < 0.02
     assert ((exact.cov - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.02
     assert ((cross - mc_cross).abs() / (cov.diagonal().sqrt()[:, None] * scale[None])).max() < 0.02
-    assert (squashed.abs() <= u_max).all()
+    assert (squashed.abs() <= u_max * (1 + 1e-12)).all()  # both reach u_max at most, up to rounding
 
 
-def test_reference_saturation_matches_monte_carlo():
-    """gSat, ``u_max (9 sin u + sin 3u) / 8``, at two correlated inputs wide enough to saturate."""
-    mean, cov, u = gaussian(1, 2, spread=1.5)
-    u_max = torch.tensor([10.0, 2.0], dtype=torch.float64)
-    exact, cross = gsat_squash(mean, cov, u_max)
-    squashed = gsat(u, u_max)
-    mc_mean, mc_cov = sample_moments(squashed)
-    mc_cross = (u - u.mean(0)).T @ (squashed - mc_mean) / N
-    scale = mc_cov.diagonal().sqrt()
-    assert ((exact.mean - mc_mean).abs() / scale).max() < 0.02
-    assert ((exact.cov - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.02
-    assert ((cross - mc_cross).abs() / (cov.diagonal().sqrt()[:, None] * scale[None])).max() < 0.02
-    assert (squashed.abs() <= u_max * (1 + 1e-12)).all()  # its maximum is u_max, up to rounding
-    # Its shape: slope 1.5 u_max at 0 and flat at pi/2, where it reaches u_max.
+def test_reference_saturation_has_its_shape():
+    """gSat: slope 1.5 u_max at 0, flat at pi/2, where it reaches u_max."""
     grid = torch.tensor([0.0, torch.pi / 2], dtype=torch.float64, requires_grad=True)
     (slope,) = torch.autograd.grad(gsat(grid, torch.ones(2, dtype=torch.float64)).sum(), grid)
     torch.testing.assert_close(slope, torch.tensor([1.5, 0.0], dtype=torch.float64))
-    torch.testing.assert_close(gsat(torch.tensor([torch.pi / 2], dtype=torch.float64), u_max[:1]), u_max[:1])
+    u_max = torch.tensor([10.0], dtype=torch.float64)
+    torch.testing.assert_close(gsat(torch.tensor([torch.pi / 2], dtype=torch.float64), u_max), u_max)
 
 
 def test_expected_saturating_cost_matches_monte_carlo():

@@ -12,6 +12,9 @@ from pets.models.gp_dynamics import gp_input_index
 from pets.models.moments import Gaussian
 
 ANGLES = (1,)  # state [position, angle]
+TINY_PILCO = ["trials=1", "trial_length=10", "pilco.iterations=3", "pilco.centres=5", "model.gp_iterations=5",
+              "progress=false"]
+"""Overrides that make a PILCO config's run a one-trial check of seconds."""
 
 
 def pendulum_like_gp(seed: int = 0, noise_std: float = 0.01) -> ExactGP:
@@ -145,9 +148,7 @@ def test_the_pilco_loop_runs_from_train_py_and_resumes(tmp_path):
     import train
 
     config = str(Path(__file__).parents[1] / "configs" / "cartpole_pilco.yaml")
-    small = ["trials=1", "trial_length=10", "pilco.iterations=3", "pilco.centres=5", "model.gp_iterations=5",
-             "progress=false", f"run_dir={tmp_path}"]
-    assert train.main(["--config", config, *small]) == 0
+    assert train.main(["--config", config, *TINY_PILCO, f"run_dir={tmp_path}"]) == 0
     (run_dir,) = tmp_path.iterdir()
     rows = [json.loads(line) for line in (run_dir / "trials.jsonl").read_text().splitlines()]
     assert [row["trial"] for row in rows] == [0, 1]
