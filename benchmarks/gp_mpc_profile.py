@@ -24,6 +24,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from pets.config import GPMPCConfig  # noqa: E402
 from pets.control.gp_mpc import plan_terms, solve_plan  # noqa: E402
 from pets.models.gp import ExactGP, GPParameters  # noqa: E402
 from pets.models.gp_dynamics import gp_inputs  # noqa: E402
@@ -70,7 +71,9 @@ def main() -> None:
             parts[name].append(seconds)
     medians = {name: 1e3 * float(np.median(values[1:])) for name, values in parts.items()}
     started = time.perf_counter()
-    result = solve_plan(terms, np.zeros((args.horizon, 1)), np.array([-10.0]), np.array([10.0]), args.iterations, 1e-6)
+    tolerance = GPMPCConfig().tolerance  # the agent's default
+    result = solve_plan(terms, np.zeros((args.horizon, 1)), np.array([-10.0]), np.array([10.0]), args.iterations,
+                        tolerance)
     solve_s = time.perf_counter() - started
     print(f"GP-MPC ({args.variant}) on cartpole_pilco_wall: {args.points} GP points, horizon {args.horizon}, "
           f"{args.threads} thread(s)")

@@ -10,7 +10,7 @@ reaches ``--threshold``, the first trial the env counts as a success (where it r
 (``benchmarks/model_horizon_error.py``) on the same held-out episodes for every label: the
 last trial of each label's run of that seed (no model saw another run's trials, and its own
 last trial came after its last fit). The error is the members' average's mean absolute error
-relative to the mean absolute true k-step return. Prints a table; writes ``OUT/comparison.json``
+relative to the magnitude of the mean true k-step return. Prints a table; writes ``OUT/comparison.json``
 and, with matplotlib, ``OUT/returns.png`` (return per trial, every seed, per label).
 """
 

@@ -83,7 +83,8 @@ def main() -> None:
             parser.error(f"--variant {variant!r}: only planner.* keys may vary")
         cfg = load_config(args.config, overrides)
         task = get_task(cfg.task)
-        env = task.make_env()
+        # The simulator is the model: observations must be its state (no sensor noise).
+        env = task.make_env(**({"observation_noise": 0.0} if task.name.startswith("cartpole_pilco") else {}))
         obs, _ = env.reset(seed=0)
         sim = env.unwrapped
         if not np.allclose(obs, np.concatenate([sim.data.qpos, sim.data.qvel])):

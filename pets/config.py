@@ -401,5 +401,6 @@ def to_yaml(cfg: Config) -> str:
 
 def flatten(cfg: Config) -> dict[str, int | float | str | bool]:
     """``{"model.lr": 0.001, "planner.icem.noise_beta": 2.0, ...}``: every leaf under its dotted
-    key; None becomes "None"."""
-    return {key: "None" if value is None else value for key, value in _leaves(cfg)}
+    key; None becomes "None" and a list its text (TensorBoard's hparams take scalars only)."""
+    return {key: "None" if value is None else str(list(value)) if isinstance(value, list | tuple) else value
+            for key, value in _leaves(cfg)}

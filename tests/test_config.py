@@ -92,3 +92,17 @@ def test_a_run_directory_from_before_the_planner_sections_still_loads(tmp_path):
     null = tmp_path / "null.yaml"
     null.write_text("planner:\n  noise_beta: 0.5\n  icem: null\n")
     assert load_config(null).planner.icem.noise_beta == 0.5
+
+
+def test_list_valued_keys_reach_tensorboard_hparams_as_text(tmp_path):
+    """model.layer_weight_decay is a list; TensorBoard's hparams take scalars only."""
+    from pets.config import flatten
+    from pets.logger import Logger
+
+    cfg = load_config(None, ["model.layer_weight_decay=[2.5e-5,5e-5,7.5e-5,1e-4]"])
+    flat = flatten(cfg)
+    assert flat["model.layer_weight_decay"] == "[2.5e-05, 5e-05, 7.5e-05, 0.0001]"
+    assert all(isinstance(v, int | float | str | bool) for v in flat.values())
+    logger = Logger(tmp_path, tensorboard=True)
+    logger.hparams(flat, ("eval/return",))
+    logger.close()

@@ -215,4 +215,5 @@ def test_rollout_loss_is_the_one_step_loss_at_one_step_and_a_loop_at_three():
     cfg = ModelConfig(ensemble_size=2, hidden_size=16, num_layers=2, rollout_steps=3, max_epochs=40, patience=40,
                       normalize_targets=True, lr=0.01)
     history = EnsembleModel(2, 1, cfg).fit(_chain(n_episodes=8, length=10), np.random.default_rng(0))
+    assert history[-1]["model/rollout_steps"] == 3 and history[-1]["model/rollout_starts"] > 20  # no fallback
     assert history[-1]["model/train_loss"] < history[0]["model/train_loss"] - 1.0

@@ -79,7 +79,7 @@ def with_constraint_cost(cost: Callable[[Gaussian], Tensor], constraints, weight
     ``pets.constraints.gaussian_box_violation_probability``): the constraint as a high-cost region."""
 
     def total(state: Gaussian) -> Tensor:
-        std = state.cov.diagonal().clamp_min(0).sqrt()
+        std = state.cov.diagonal().clamp_min(1e-12).sqrt()  # the clamp: sqrt's gradient at 0
         return cost(state) + weight * gaussian_box_violation_probability(state.mean, std, constraints)
 
     return total

@@ -206,10 +206,11 @@ class EnsembleModel(nn.Module):
                 raise ValueError("model.rollout_steps > 1 needs the task's reward and termination functions: "
                                  "this model learns them")
             pool = rollout_starts(data, ~mask, steps)
-            if len(pool) == 0:  # no run of that many consecutive training transitions yet
+            starts = len(pool)
+            if starts == 0:  # no run of that many consecutive training transitions yet
                 steps, pool = 1, train
             next_obs = torch.as_tensor(data.next_obs, dtype=torch.float32, device=device)
-        rollout_metrics = {"model/rollout_steps": float(steps), "model/rollout_starts": float(len(pool))}
+            rollout_metrics = {"model/rollout_steps": float(steps), "model/rollout_starts": float(starts)}
         if cfg.bootstrap and members > 1:
             member_rows = pool[generator.integers(0, len(pool), size=(members, len(pool)))]
         else:
