@@ -360,3 +360,21 @@ def test_pilco_runs_on_the_wall_task_with_the_wall_as_cost(tmp_path):
     rows = [json.loads(line) for line in (run_dir / "trials.jsonl").read_text().splitlines()]
     assert [row["trial"] for row in rows] == [0, 1] and "eval/violation" in rows[1]
     assert rows[1]["pilco/predicted_cost"] <= rows[1]["pilco/predicted_cost_before"]
+    # The agent the config builds scores a state beyond the wall one higher than the same state
+    # without the wall's cost (pilco.constraint_cost=1).
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from pets.control.pilco import PILCOAgent
+    from pets.models.moments import Gaussian
+
+    cfg = load_config(config, [])
+    task = get_task(cfg.task)
+    walled = PILCOAgent(SimpleNamespace(obs_dim=4), task, cfg.pilco, np.array([-10.0]), np.array([10.0]), 40,
+                        torch.Generator().manual_seed(0))
+    plain = PILCOAgent(SimpleNamespace(obs_dim=4), task, load_config(config, ["pilco.constraint_cost=0"]).pilco,
+                       np.array([-10.0]), np.array([10.0]), 40, torch.Generator().manual_seed(0))
+    d = torch.float64
+    beyond = Gaussian(torch.tensor([-0.9, 0.0, 0.0, 0.0], dtype=d), 1e-4 * torch.eye(4, dtype=d))  # 20 std past it
+    torch.testing.assert_close(walled.cost(beyond) - plain.cost(beyond), torch.tensor(1.0, dtype=torch.float64))
