@@ -84,7 +84,7 @@ def main() -> None:
         cfg = load_config(args.config, overrides)
         task = get_task(cfg.task)
         # The simulator is the model: observations must be its state (no sensor noise).
-        env = task.make_env(**({"observation_noise": 0.0} if task.name.startswith("cartpole_pilco") else {}))
+        env = task.make_env(noise_free=True)
         obs, _ = env.reset(seed=0)
         sim = env.unwrapped
         if not np.allclose(obs, np.concatenate([sim.data.qpos, sim.data.qvel])):

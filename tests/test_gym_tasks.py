@@ -13,7 +13,7 @@ def random_transitions(name: str, steps: int = 150, seed: int = 0):
     task = get_task(name)
     # The PILCO cart-pole observes with sensor noise and scores the true state; the batched
     # reward can only equal the env's on noise-free observations (the noise has its own test).
-    env = task.make_env(**({"observation_noise": 0.0} if name.startswith("cartpole_pilco") else {}))
+    env = task.make_env(noise_free=True)
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
     rows = []

@@ -56,6 +56,10 @@ class Task:
     constraints: tuple[BoxConstraint, ...] = ()
     """Box constraints ``(obs index, lower or None, upper or None)`` on the state (``pets.constraints``);
     the env of a constrained task ends a trial on a violation and reports ``info["violation"]``."""
+    sensor_noise: bool = False
+    """The env adds sensor noise to its observations (its ``observation_noise`` kwarg, as the
+    PILCO cart-pole's); ``make_env(noise_free=True)`` turns it off for checks that need the
+    observation to be the state."""
     reward_after_termination: float = 0.0
     """Reward the planner counts for each step of the horizon after a predicted termination. 0
     suits rewards for staying alive; a cost task that ends on a violation sets its worst reward,
@@ -72,8 +76,9 @@ class Task:
         """Whether ``obs [..., obs_dim]`` breaks a constraint, bool ``[...]``."""
         return box_violated(obs, self.constraints)
 
-    def make_env(self, **kwargs: Any) -> gym.Env:
-        env = gym.make(self.env_id, **(self.env_kwargs | kwargs))
+    def make_env(self, noise_free: bool = False, **kwargs: Any) -> gym.Env:
+        quiet = {"observation_noise": 0.0} if noise_free and self.sensor_noise else {}
+        env = gym.make(self.env_id, **(self.env_kwargs | quiet | kwargs))
         for wrapper in self.wrappers:
             env = wrapper(env)
         return env

@@ -60,7 +60,7 @@ _CARTPOLE = {"obs_preprocess": cartpole_preprocess, "angles": (1,), "positions":
              "start_distribution": ((0.0,) * 4, (0.1,) * 4)}
 _SWINGUP = {"env_id": CARTPOLE_SWINGUP_ID, "reward_fn": swingup_reward,
             "saturating_cost": _tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH)}
-_PILCO = {"env_id": CARTPOLE_PILCO_ID, "reward_fn": pilco_cartpole_reward,
+_PILCO = {"env_id": CARTPOLE_PILCO_ID, "reward_fn": pilco_cartpole_reward, "sensor_noise": True,
           "saturating_cost": _tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH)}
 
 TASKS: dict[str, Task] = {
