@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 from pets.buffer import ReplayBuffer  # noqa: E402
 from pets.checkpoint import load_latest_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
+from pets.control.mpc import planning_dtype  # noqa: E402
 from pets.models import MODELS  # noqa: E402
 from pets.models.base import PlanningView  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
@@ -95,7 +96,8 @@ def main() -> None:
     start_obs, window_actions = torch.cat(obs_starts), torch.cat(action_windows)
     true_cumulative = torch.cat(true_windows)
 
-    precisions = sorted({cfg.planner.precision, "float32"})
+    planning = planning_dtype(cfg.planner.precision, torch.device("cpu"))  # as the run planned here
+    precisions = sorted({str(planning).removeprefix("torch."), "float32"})
     rows = []
     for precision in precisions:
         network = model.planning_view(getattr(torch, precision))

@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pets.config import Config, load_config  # noqa: E402
-from pets.control.mpc import MPCAgent  # noqa: E402
+from pets.control.mpc import MPCAgent, native_bfloat16  # noqa: E402
 from pets.models.ensemble import EnsembleModel  # noqa: E402
 from pets.planning.cem import cem_optimize  # noqa: E402
 from pets.tasks import Task, get_task  # noqa: E402
@@ -197,9 +197,18 @@ def main() -> None:
     args = parser.parse_args()
 
     device = torch.device("cpu")
-    peak = {"float32": matmul_peak(torch.float32, device), "bfloat16": matmul_peak(torch.bfloat16, device)}
+    native = native_bfloat16(device)
+    # Where the CPU emulates bf16 (AVX2 and older) its matmuls run at well under 1 GFLOP/s: the
+    # peak is taken at one small size, and the bf16 variants are left out (minutes per step).
+    peak = {"float32": matmul_peak(torch.float32, device),
+            "bfloat16": matmul_peak(torch.bfloat16, device, **({} if native else {"sizes": (256,), "reps": 2}))}
     print(f"matmul peak on {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads: "
-          f"fp32 {peak['float32']:.0f} GFLOP/s, bf16 {peak['bfloat16']:.0f} GFLOP/s")
+          f"fp32 {peak['float32']:.0f} GFLOP/s, bf16 {peak['bfloat16']:.1f} GFLOP/s")
+    variants = args.variants
+    if not native:
+        variants = [v for v in variants if v == "baseline" or VARIANTS[v].get("precision") != "bfloat16"]
+        print(f"bf16 variants left out: this CPU has no native bf16 matmul "
+              f"({torch.backends.cpu.get_cpu_capability()}); planner.precision=auto plans in float32 here")
     rows = []
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -208,7 +217,7 @@ def main() -> None:
     print(header)
     for case in args.cases:
         baseline_ms = None
-        for variant in args.variants:
+        for variant in variants:
             row = measure(case, variant, args.seconds, args.warmup, args.profile_steps)
             if variant == "baseline":
                 baseline_ms = row["ms_per_step"]

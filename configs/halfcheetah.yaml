@@ -31,4 +31,6 @@ planner:
   # 20 particles scored 13% more than 5 on the same model at 2.5x the planning time; 10 is
   # between (65 ms per step against 45 with 5).
   particles: 10
-  precision: bfloat16  # 79 ms per step here vs 103 ms in fp32 (docs/results.md)
+  # bf16 where the CPU multiplies it natively (79 ms per step against 103 in fp32 on an AMX
+  # Xeon), fp32 where it would be emulated (an AVX2 EPYC: 6.8 s per step in bf16, 243 ms in fp32).
+  precision: auto

@@ -25,7 +25,7 @@ def _moved(override: str) -> str:
     if key.startswith("planner.") and key[len("planner."):] in MOVED_ICEM_KEYS:
         key = "planner.icem." + key[len("planner."):]
     return f"{key}={value}"
-PRECISIONS = ("float32", "bfloat16")
+PRECISIONS = ("float32", "bfloat16", "auto")
 
 
 class ConfigError(ValueError):
@@ -138,7 +138,9 @@ class PlannerConfig:
     """Particles per candidate action sequence (expectation uses one)."""
     precision: str = "float32"
     """Matmul precision for planning: bfloat16 is much faster where the CPU has AMX / AVX512-BF16
-    or on a GPU; states, rewards and returns stay float32 either way."""
+    or on a GPU, and far slower where the CPU emulates it (AVX2 and older); ``auto`` takes
+    bfloat16 where it is native and float32 elsewhere (``pets.control.mpc.planning_dtype``).
+    States, rewards and returns stay float32 either way."""
     min_std: float = 0.0
     """Stop iterating once every sampling std is below this (0: never stop early)."""
     chance_constraint: bool = False

@@ -43,6 +43,7 @@ def test_bf16_network_predicts_what_fp32_does(fitted):
     assert (logvar16 - logvar32).abs().mean() < 0.05
 
 
+@pytest.mark.filterwarnings("ignore:planner.precision=bfloat16")  # bf16 on purpose, native or not
 @pytest.mark.parametrize("optimizer", ["cem", "icem"])
 def test_bf16_planning_chooses_nearly_the_same_action(fitted, optimizer):
     """Same model, state and noise draws; only the matmul precision differs. The first
@@ -65,3 +66,33 @@ def test_bf16_planning_chooses_nearly_the_same_action(fitted, optimizer):
         value_gaps.append((values[0] - values[1]).item())
     assert np.median(gaps) < 0.3, gaps
     assert max(value_gaps) < 0.5, value_gaps  # returns over 15 steps are up to ~15
+
+
+@pytest.mark.parametrize("native", [True, False])
+def test_auto_precision_takes_bf16_only_where_it_is_native(monkeypatch, native):
+    """``auto`` follows the CPU's bf16 support (emulated bf16 matmuls ran at 0.28 GFLOP/s
+    against 89 in fp32 on an AVX2 EPYC); explicit values are kept, an emulated bf16 with a
+    warning naming the key."""
+    from pets.control import mpc
+
+    monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+    monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: native)
+    cpu = torch.device("cpu")
+    assert mpc.planning_dtype("auto", cpu) == (torch.bfloat16 if native else torch.float32)
+    assert mpc.planning_dtype("float32", cpu) == torch.float32
+    if native:
+        assert mpc.planning_dtype("bfloat16", cpu) == torch.bfloat16
+    else:
+        with pytest.warns(UserWarning, match="planner.precision=bfloat16"):
+            assert mpc.planning_dtype("bfloat16", cpu) == torch.bfloat16
+
+
+def test_auto_precision_is_a_valid_config_value():
+    from pathlib import Path
+
+    from pets.config import ConfigError, load_config
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "halfcheetah.yaml"
+    assert load_config(config, []).planner.precision == "auto"
+    with pytest.raises(ConfigError, match="planner.precision"):
+        load_config(config, ["planner.precision=half"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -15,6 +16,33 @@ from pets.planning import OPTIMIZERS
 from pets.planning.chance import feasibility_first_scores, is_feasible
 from pets.planning.propagation import rollout_outcomes
 from pets.tasks import Task
+
+
+def native_bfloat16(device: torch.device) -> bool:
+    """Whether ``device`` multiplies bfloat16 matrices in hardware: a GPU that supports bf16, or
+    a CPU with AMX tiles or AVX512-BF16. Elsewhere torch emulates bf16 matmuls on the CPU, far
+    slower than float32 (0.28 against 89 GFLOP/s on an AVX2 EPYC here, docs/results.md)."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    flags = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")  # torch.cpu's own probes
+    return any(getattr(torch.cpu, flag, lambda: False)() for flag in flags)
+
+
+def planning_dtype(precision: str, device: torch.device) -> torch.dtype:
+    """``planner.precision`` as the dtype of the planning matmuls. ``auto``: bfloat16 where the
+    device does it natively (``native_bfloat16``), else float32. An explicit bfloat16 on a
+    device that emulates it is kept, with a warning."""
+    if precision == "auto":
+        return torch.bfloat16 if native_bfloat16(device) else torch.float32
+    if precision == "bfloat16":
+        if not native_bfloat16(device):
+            warnings.warn(f"planner.precision=bfloat16: this {device.type} has no native bf16 matmul, so "
+                          "planning runs far slower than in float32; use planner.precision=auto or float32",
+                          stacklevel=2)
+        return torch.bfloat16
+    return torch.float32
 
 
 class MPCAgent:
@@ -33,7 +61,7 @@ class MPCAgent:
         self.upper = torch.as_tensor(upper, dtype=torch.float32, device=device)
         self.initial_std = ((self.upper - self.lower) / 4).expand(cfg.horizon, -1)
         self.middle = ((self.upper + self.lower) / 2).expand(cfg.horizon, -1)
-        self.dtype = torch.bfloat16 if cfg.precision == "bfloat16" else torch.float32
+        self.dtype = planning_dtype(cfg.precision, device)
         self.mean = self.middle.clone()
         self.previous_elites: Tensor | None = None
         self.candidates_evaluated = 0
