@@ -76,13 +76,17 @@ def main() -> None:
     model = MODELS[cfg.model.type](obs_dim, act_dim, cfg.model, task, cfg.seed, dt)
     model.load_state_dict(state["model"])
 
-    length = cfg.trial_length or env.spec.max_episode_steps  # as the trainer's trials
     longest = max(args.horizons)
     sources = args.episodes_of or [args.run]
-    obs_starts, action_windows, true_windows = [], [], []
+    obs_starts, action_windows, true_windows, lengths = [], [], [], []
     for source in sources:
-        if load_config(source / "config.yaml", ["video_every=0", "progress=false"]).task != cfg.task:
+        source_cfg = load_config(source / "config.yaml", ["video_every=0", "progress=false"])
+        if source_cfg.task != cfg.task:
             parser.error(f"--episodes-of {source}: not a run of task {cfg.task!r}")
+        length = source_cfg.trial_length or env.spec.max_episode_steps  # that run's trials, as its trainer cut them
+        if length < longest:
+            parser.error(f"{source}: its trials have {length} steps, fewer than the longest horizon {longest}")
+        lengths.append(length)
         episodes = data if source == args.run else ReplayBuffer.load(source / "buffer.npz").transitions()
         episode = slice(len(episodes.obs) - length, len(episodes.obs))
         obs = torch.as_tensor(episodes.obs[episode], dtype=torch.float32)
@@ -110,7 +114,8 @@ def main() -> None:
                          "average_abs_error": (average - truth).abs().mean().item(),
                          "correlation": float(np.corrcoef(average.numpy(), truth.numpy())[0, 1])})
 
-    print(f"checkpoint {path.name} of {args.run}: the last trial ({length} steps) of {len(sources)} run(s), "
+    print(f"checkpoint {path.name} of {args.run}: the last trial ({'/'.join(map(str, lengths))} steps) of "
+          f"{len(sources)} run(s), "
           f"{len(start_obs)} starts\n")
     print(f"{'precision':<10} {'k':>3} {'true k-step return':>19} {'member |err|':>13} {'average |err|':>14} "
           f"{'corr':>6}")
@@ -119,7 +124,7 @@ def main() -> None:
               f"{row['average_abs_error']:>14.2f} {row['correlation']:>6.3f}")
     (args.out / "model_horizon_error.json").write_text(json.dumps(
         {"run": str(args.run), "checkpoint": path.name, "episodes_of": [str(s) for s in sources],
-         "episode_steps": length, "starts": len(start_obs),
+         "episode_steps": lengths, "starts": len(start_obs),
          "rows": rows}, indent=1))
 
 

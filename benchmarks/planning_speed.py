@@ -189,7 +189,8 @@ def measure(case: str, variant: str, seconds: float, warmup: int, profile_steps:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cases", nargs="+", default=["cartpole", "cartpole_paper", "halfcheetah", "halfcheetah_cpu"])
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS))
+    parser.add_argument("--variants", nargs="+", default=None, choices=list(VARIANTS),
+                        help="default: all (the bf16 ones only where the CPU has native bf16)")
     parser.add_argument("--seconds", type=float, default=8.0, help="timing budget per variant")
     parser.add_argument("--warmup", type=int, default=2)
     parser.add_argument("--profile-steps", type=int, default=2)
@@ -204,11 +205,11 @@ def main() -> None:
             "bfloat16": matmul_peak(torch.bfloat16, device, **({} if native else {"sizes": (256,), "reps": 2}))}
     print(f"matmul peak on {platform.processor() or platform.machine()}, {torch.get_num_threads()} threads: "
           f"fp32 {peak['float32']:.0f} GFLOP/s, bf16 {peak['bfloat16']:.1f} GFLOP/s")
-    variants = args.variants
-    if not native:
+    variants = args.variants or list(VARIANTS)
+    if not native and not args.variants:
         variants = [v for v in variants if v == "baseline" or VARIANTS[v].get("precision") != "bfloat16"]
-        print(f"bf16 variants left out: this CPU has no native bf16 matmul "
-              f"({torch.backends.cpu.get_cpu_capability()}); planner.precision=auto plans in float32 here")
+        print(f"bf16 variants left out (name them in --variants to time them anyway): this CPU has no native "
+              f"bf16 matmul ({torch.backends.cpu.get_cpu_capability()}); planner.precision=auto plans in float32 here")
     rows = []
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
