@@ -242,3 +242,24 @@ def test_policy_search_survives_a_cost_that_is_not_finite_somewhere():
     value = optimize_policy(policy, objective, iterations=20)
     assert value == value and value < start  # finite (not NaN) and lower
     assert policy.weight.item() < 1
+
+
+def test_a_pilco_run_repeats_itself_given_its_seed(tmp_path):
+    """Same seed, same machine, same threads: the same GP fit, policy search and actions (the
+    outcome of a seed differs across CPUs, docs/results.md, but not from run to run)."""
+    from pathlib import Path
+
+    import train
+    import numpy as np
+
+    from pets.buffer import ReplayBuffer
+
+    config = str(Path(__file__).parents[1] / "configs" / "cartpole_pilco.yaml")
+    actions = []
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        assert train.main(["--config", config, *TINY_PILCO, f"seed={seed}", "threads=1",
+                           f"run_dir={tmp_path / name}"]) == 0
+        (run_dir,) = (tmp_path / name).iterdir()
+        actions.append(ReplayBuffer.load(run_dir / "buffer.npz").transitions().action)
+    np.testing.assert_array_equal(actions[0], actions[1])
+    assert not np.array_equal(actions[0], actions[2])
