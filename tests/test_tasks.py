@@ -119,17 +119,26 @@ def test_pilco_cartpole_observations_carry_the_reference_sensor_noise():
     from pets.envs.cartpole_pilco import tip_distance
 
     env = gym.make("pets/CartpolePilco-v0")
-    env.reset(seed=0)
     base = env.unwrapped
-    errors, rewards = [], []
+    reset_errors = []
+    for seed in range(200):  # the first observation of a trial is noisy too
+        obs, _ = env.reset(seed=seed)
+        reset_errors.append(obs - np.concatenate([base.data.qpos, base.data.qvel]))
+    assert np.all(np.abs(np.array(reset_errors).std(0) - 0.01) < 0.002)
+    errors, rewards, distances = [], [], []
     for _ in range(400):
-        obs, reward, *_ = env.step(np.zeros(1))
+        obs, reward, _, _, info = env.step(np.zeros(1))
         state = np.concatenate([base.data.qpos, base.data.qvel])
         errors.append(obs - state)
         rewards.append((reward, -(1 - np.exp(-tip_distance(state) ** 2 / (2 * 0.25**2)))))
+        distances.append((info["tip_distance"], tip_distance(state), tip_distance(obs)))
     errors = np.array(errors)
     assert np.all(np.abs(errors.std(0) - 0.01) < 0.0015) and np.all(np.abs(errors.mean(0)) < 0.0015)
     np.testing.assert_allclose(*np.array(rewards).T)
+    # Success is judged on the tip distance the env reports: the true state's, not the observation's.
+    reported, true, observed = np.array(distances).T
+    np.testing.assert_allclose(reported, true)
+    assert np.abs(reported - observed).max() > 1e-3
     quiet = gym.make("pets/CartpolePilco-v0", observation_noise=0.0)
     obs, _ = quiet.reset(seed=0)
     np.testing.assert_array_equal(obs, np.concatenate([quiet.unwrapped.data.qpos, quiet.unwrapped.data.qvel]))
