@@ -83,7 +83,7 @@ def main() -> None:
         source_cfg = load_config(source / "config.yaml", ["video_every=0", "progress=false"])
         if source_cfg.task != cfg.task:
             parser.error(f"--episodes-of {source}: not a run of task {cfg.task!r}")
-        length = source_cfg.trial_length or env.spec.max_episode_steps  # that run's trials, as its trainer cut them
+        length = source_cfg.trial_length or env.spec.max_episode_steps or 1000  # that run's trials, as build cut them
         if length < longest:
             parser.error(f"{source}: its trials have {length} steps, fewer than the longest horizon {longest}")
         lengths.append(length)
@@ -124,7 +124,8 @@ def main() -> None:
               f"{row['average_abs_error']:>14.2f} {row['correlation']:>6.3f}")
     (args.out / "model_horizon_error.json").write_text(json.dumps(
         {"run": str(args.run), "checkpoint": path.name, "episodes_of": [str(s) for s in sources],
-         "episode_steps": lengths, "starts": len(start_obs),
+         "episode_steps_per_run": lengths, "starts": len(start_obs),
+         "planning_dtype_here": str(planning).removeprefix("torch."),
          "rows": rows}, indent=1))
 
 

@@ -226,13 +226,21 @@ def main() -> None:
             row["fraction_of_peak"] = row["achieved_gflops"] / peak[row["precision"]]
             kernel = row["matmul_gflops_in_kernels"]
             row["kernel_fraction_of_peak"] = kernel / peak[row["precision"]] if kernel else None
+            if row["precision"] == "bfloat16" and not native:
+                # Emulated bf16 matmuls are not profiled as matmul ops, and the bf16 peak is a
+                # small-size figure: the shares against the peak mean nothing here.
+                row.update(fraction_of_peak=None, kernel_fraction_of_peak=None, matmul_gflops_in_kernels=None,
+                           share_outside_matmul=None)
             rows.append(row)
             out.write_text(json.dumps({"peak_gflops": peak, "threads": torch.get_num_threads(),
                                        "torch": torch.__version__, "rows": rows}, indent=1))
             speedup = f"{row['speedup_vs_baseline']:.2f}" if row["speedup_vs_baseline"] else "-"
+            def percent(value: float | None, width: int) -> str:
+                return f"{'-':>{width}} " if value is None else f"{100 * value:>{width}.0f}%"
+
             print(f"{case:<15} {variant:<21} {row['ms_per_step']:>9.1f} {speedup:>7} {row['gflop_per_step']:>10.2f} "
-                  f"{row['achieved_gflops']:>8.0f} {100 * row['fraction_of_peak']:>6.0f}% "
-                  f"{100 * (row['kernel_fraction_of_peak'] or 0):>11.0f}% {100 * row['share_outside_matmul']:>9.0f}%",
+                  f"{row['achieved_gflops']:>8.0f} {percent(row['fraction_of_peak'], 6)} "
+                  f"{percent(row['kernel_fraction_of_peak'], 11)} {percent(row['share_outside_matmul'], 9)}",
                   flush=True)
 
 

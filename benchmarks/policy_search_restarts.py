@@ -1,9 +1,9 @@
 """Is a stuck PILCO run stuck in policy search? Re-run the search on the problem a checkpoint
 holds (its GP, its start distribution, its cost) from the stored policy and from fresh ones.
 
-    python benchmarks/policy_search_restarts.py --run RUN_DIR --fresh 6 --iterations 100
+    python benchmarks/policy_search_restarts.py --run RUN_DIR [--trial K] --fresh 6 --iterations 100
 
-For the run's latest checkpoint: the predicted long-term cost of the stored policy (the one
+For the run's latest checkpoint (or trial ``K``'s): the predicted long-term cost of the stored policy (the one
 its last trial ran), the gradient's norm there, and where its pre-squash outputs sit (how many
 centres' outputs lie in the flat tops of the saturation, ``|u| mod pi`` within 0.2 of
 ``pi / 2``, where the squash's derivative vanishes); then L-BFGS from the stored policy, and
@@ -30,7 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from pets.build import build  # noqa: E402
-from pets.checkpoint import load_latest_checkpoint  # noqa: E402
+from pets.checkpoint import CheckpointError, checkpoint_path, load_checkpoint, load_latest_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
 from pets.control.pilco import long_term_cost, optimize_policy  # noqa: E402
 from pets.models.gp import se_kernel  # noqa: E402
@@ -39,7 +39,7 @@ from pets.tasks import get_task  # noqa: E402
 from pets.video import close_env  # noqa: E402
 
 
-def flat_fraction(policy) -> float:
+def flat_fraction(policy: torch.nn.Module) -> float:
     """The share of the RBF policy's centres whose pre-squash output sits where the squash is
     flat (within 0.2 of pi/2 modulo pi); nan for other policies."""
     if not hasattr(policy, "centres"):
@@ -53,6 +53,8 @@ def flat_fraction(policy) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True)
+    parser.add_argument("--trial", type=int, default=None,
+                        help="the checkpoint of this trial (default: the run's latest)")
     parser.add_argument("--fresh", type=int, default=6, help="fresh policies to search from")
     parser.add_argument("--iterations", type=int, default=100)
     parser.add_argument("--episodes", type=int, default=5, help="real episodes per searched policy")
@@ -60,9 +62,16 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "policy_search_restarts.json")
     args = parser.parse_args()
 
-    cfg = load_config(args.run / "config.yaml", ["progress=false"])
+    cfg = load_config(args.run / "config.yaml", ["progress=false", "video_every=0"])
     task = get_task(cfg.task)
-    state, checkpoint = load_latest_checkpoint(args.run)
+    try:
+        if args.trial is None:
+            state, checkpoint = load_latest_checkpoint(args.run)
+        else:
+            checkpoint = checkpoint_path(args.run, args.trial)
+            state = load_checkpoint(checkpoint)
+    except CheckpointError as error:
+        parser.error(str(error))
     parts = build(cfg, task)
     parts.model.load_state_dict(state["model"])
     parts.agent.load_state_dict(state["agent"])

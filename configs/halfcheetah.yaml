@@ -32,5 +32,5 @@ planner:
   # between (65 ms per step against 45 with 5).
   particles: 10
   # bf16 where the CPU multiplies it natively (79 ms per step against 103 in fp32 on an AMX
-  # Xeon), fp32 where it would be emulated (an AVX2 EPYC: 6.8 s per step in bf16, 243 ms in fp32).
+  # Xeon), fp32 where it would be emulated (an AVX2 EPYC: 6.3 s per step in bf16, 238 ms in fp32).
   precision: auto

@@ -141,7 +141,8 @@ def _build_on(cfg: Config, task: Task, env: gym.Env, device: torch.device, recor
     else:
         agent = MPCAgent(model, task, cfg.planner, space.low, space.high, planner_generator)
         if cfg.planner.precision == "auto":
+            native = {True: "yes", False: "no", None: "unknown"}[native_bfloat16(device)]
             print(f"planner.precision=auto: planning in {str(agent.dtype).removeprefix('torch.')} "
-                  f"(native bf16 matmuls on this {device.type}: {native_bfloat16(device)})", flush=True)
+                  f"(native bf16 matmuls on this {device.type}: {native})", flush=True)
     threads = ThreadBudget(cfg.threads)  # this run's share of the cores, kept up to date
     return Parts(env, model, agent, random_agent, buffer, device, max_steps, fit_rng, threads, record_video)

@@ -77,6 +77,9 @@ def main(argv: list[str] | None = None, on_start: Callable[[Path], None] | None 
     logger = Logger(run_dir, tensorboard=cfg.tensorboard, history=trainer.history)
     logger.text("config", "```yaml\n" + to_yaml(cfg) + "```")
     logger.hparams(flatten(cfg), COMPARED_METRICS)
+    dtype = getattr(trainer.parts.agent, "dtype", None)  # planner.precision as resolved on this machine
+    if dtype is not None:
+        logger.text("planner/dtype", str(dtype).removeprefix("torch."))
     print(f"run directory: {run_dir}", flush=True)
     if on_start:
         on_start(run_dir)

@@ -249,9 +249,9 @@ def test_a_pilco_run_repeats_itself_given_its_seed(tmp_path):
     outcome of a seed differs across CPUs, docs/results.md, but not from run to run)."""
     from pathlib import Path
 
-    import train
     import numpy as np
 
+    import train
     from pets.buffer import ReplayBuffer
 
     config = str(Path(__file__).parents[1] / "configs" / "cartpole_pilco.yaml")
@@ -261,5 +261,6 @@ def test_a_pilco_run_repeats_itself_given_its_seed(tmp_path):
                            f"run_dir={tmp_path / name}"]) == 0
         (run_dir,) = (tmp_path / name).iterdir()
         actions.append(ReplayBuffer.load(run_dir / "buffer.npz").transitions().action)
-    np.testing.assert_array_equal(actions[0], actions[1])
-    assert not np.array_equal(actions[0], actions[2])
+    # The first 10 actions are the random trial's; the policy's trial follows.
+    np.testing.assert_array_equal(actions[0][10:], actions[1][10:])
+    assert not np.array_equal(actions[0][10:], actions[2][10:])

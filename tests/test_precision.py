@@ -70,21 +70,47 @@ def test_bf16_planning_chooses_nearly_the_same_action(fitted, optimizer):
 
 @pytest.mark.parametrize("native", [True, False])
 def test_auto_precision_takes_bf16_only_where_it_is_native(monkeypatch, native):
-    """``auto`` follows the CPU's bf16 support (emulated bf16 matmuls ran at 0.28 GFLOP/s
-    against 89 in fp32 on an AVX2 EPYC); explicit values are kept, an emulated bf16 with a
-    warning naming the key."""
+    """``auto`` follows the CPU's bf16 support (emulated bf16 matmuls ran at 1.2 GFLOP/s against
+    121 in fp32 on an AVX2 EPYC); explicit values are kept, an emulated bf16 with a warning
+    naming the key, a native one without."""
+    import warnings
+
     from pets.control import mpc
 
+    monkeypatch.setattr(mpc.platform, "machine", lambda: "x86_64")
     monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
     monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: native)
     cpu = torch.device("cpu")
     assert mpc.planning_dtype("auto", cpu) == (torch.bfloat16 if native else torch.float32)
     assert mpc.planning_dtype("float32", cpu) == torch.float32
     if native:
-        assert mpc.planning_dtype("bfloat16", cpu) == torch.bfloat16
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            assert mpc.planning_dtype("bfloat16", cpu) == torch.bfloat16
     else:
         with pytest.warns(UserWarning, match="planner.precision=bfloat16"):
             assert mpc.planning_dtype("bfloat16", cpu) == torch.bfloat16
+
+
+def test_auto_precision_where_bf16_support_is_unknown_or_on_a_gpu(monkeypatch):
+    """An ARM CPU (no x86 probes): auto plans in fp32 and an explicit bf16 does not warn (it
+    may be native there). A GPU: native from compute capability 8 (Ampere) on."""
+    import warnings
+
+    from pets.control import mpc
+
+    monkeypatch.setattr(mpc.platform, "machine", lambda: "aarch64")
+    cpu = torch.device("cpu")
+    assert mpc.native_bfloat16(cpu) is None
+    assert mpc.planning_dtype("auto", cpu) == torch.float32
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert mpc.planning_dtype("bfloat16", cpu) == torch.bfloat16
+    monkeypatch.setattr(torch.version, "hip", None)
+    for capability, native in (((7, 0), False), ((8, 0), True), ((9, 0), True)):
+        monkeypatch.setattr(torch.cuda, "get_device_capability", lambda device=None, c=capability: c)
+        assert mpc.native_bfloat16(torch.device("cuda")) is native
+        assert mpc.planning_dtype("auto", torch.device("cuda")) == (torch.bfloat16 if native else torch.float32)
 
 
 def test_auto_precision_is_a_valid_config_value():

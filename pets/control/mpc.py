@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import platform
 import warnings
 from collections.abc import Callable
 from typing import Any
@@ -18,26 +19,31 @@ from pets.planning.propagation import rollout_outcomes
 from pets.tasks import Task
 
 
-def native_bfloat16(device: torch.device) -> bool:
-    """Whether ``device`` multiplies bfloat16 matrices in hardware: a GPU that supports bf16, or
-    a CPU with AMX tiles or AVX512-BF16. Elsewhere torch emulates bf16 matmuls on the CPU, far
-    slower than float32 (0.28 against 89 GFLOP/s on an AVX2 EPYC here, docs/results.md)."""
+def native_bfloat16(device: torch.device) -> bool | None:
+    """Whether ``device`` multiplies bfloat16 matrices in hardware: an NVIDIA GPU of compute
+    capability 8 or more (Ampere on; older ones emulate it) or an AMD GPU, an x86 CPU with AMX
+    tiles or AVX512-BF16 (torch.cpu's own probes). None where this cannot tell (another device,
+    an ARM CPU, a torch without the probes). On an x86 CPU without them torch emulates bf16
+    matmuls, far slower than float32 (1.2 GFLOP/s at 256 x 256 and 0.28 at 2048 x 2048 against
+    121 in fp32 on an AVX2 EPYC, docs/results.md)."""
     if device.type == "cuda":
-        return torch.cuda.is_bf16_supported()
-    if device.type != "cpu":
-        return False
-    flags = ("_is_amx_tile_supported", "_is_avx512_bf16_supported")  # torch.cpu's own probes
-    return any(getattr(torch.cpu, flag, lambda: False)() for flag in flags)
+        return torch.version.hip is not None or torch.cuda.get_device_capability(device)[0] >= 8
+    if device.type != "cpu" or platform.machine().lower() not in ("x86_64", "amd64", "i686", "x86"):
+        return None
+    probes = [getattr(torch.cpu, name, None) for name in ("_is_amx_tile_supported", "_is_avx512_bf16_supported")]
+    if not all(probes):
+        return None
+    return any(probe() for probe in probes)
 
 
 def planning_dtype(precision: str, device: torch.device) -> torch.dtype:
     """``planner.precision`` as the dtype of the planning matmuls. ``auto``: bfloat16 where the
-    device does it natively (``native_bfloat16``), else float32. An explicit bfloat16 on a
-    device that emulates it is kept, with a warning."""
+    device does it natively (``native_bfloat16``), else float32 (also where that is unknown).
+    An explicit bfloat16 is kept, with a warning where the device is known to emulate it."""
     if precision == "auto":
         return torch.bfloat16 if native_bfloat16(device) else torch.float32
     if precision == "bfloat16":
-        if not native_bfloat16(device):
+        if native_bfloat16(device) is False:
             warnings.warn(f"planner.precision=bfloat16: this {device.type} has no native bf16 matmul, so "
                           "planning runs far slower than in float32; use planner.precision=auto or float32",
                           stacklevel=2)
