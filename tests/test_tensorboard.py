@@ -62,6 +62,8 @@ def test_config_as_text_and_as_hparams(short_run):
     assert "config/text_summary" in tensors
     text = events.Tensors("config/text_summary")[0].tensor_proto.string_val[0].decode()
     assert "planner:" in text and "horizon: 5" in text
+    # planner.precision as resolved on this machine (float32 here: the config asks for it)
+    assert events.Tensors("planner/dtype/text_summary")[0].tensor_proto.string_val[0].decode() == "float32"
     (value,) = [v for v in raw_summaries(run_dir) if v.tag == "_hparams_/session_start_info"]
     plugin = value.metadata.plugin_data.content
     start = plugin_data_pb2.HParamsPluginData.FromString(plugin).session_start_info
