@@ -102,9 +102,9 @@ def plan_terms(start: Tensor, actions: Tensor, gp: ExactGP, task: Task, variant:
 
 class _Evaluations:
     """The problem as SLSQP asks for it (numpy, flat ``[H * F]``), evaluated once per point: the
-    forward pass and the objective's gradient at each new point, the constraint Jacobian (one
-    batched backward pass over its rows, on the kept graph) only where SLSQP asks for it. Remembers the best
-    point seen: the feasible one of lowest cost, else the least infeasible."""
+    forward pass, then the objective's gradient and the constraint Jacobian together in one
+    batched backward pass over their rows. Remembers the best point seen: the feasible one of
+    lowest cost, else the least infeasible."""
 
     def __init__(self, terms: Callable[[Tensor], tuple[Tensor, Tensor]], shape: tuple[int, int]):
         self.terms, self.shape = terms, shape
@@ -119,8 +119,17 @@ class _Evaluations:
         total, self.margins = self.terms(self.actions)
         if not torch.isfinite(total) or not torch.isfinite(self.margins).all():
             raise FloatingPointError("the predicted cost or constraints are not finite")
-        self.gradient = torch.autograd.grad(total, self.actions, retain_graph=self.margins.requires_grad)[0]
-        self.x, self.value, self.jacobian = x.copy(), float(total.detach()), None
+        if self.margins.requires_grad:
+            # The objective's gradient and the constraint Jacobian in one batched backward pass
+            # (SLSQP asks for both at almost every point it evaluates).
+            outputs = torch.cat([total[None], self.margins])
+            rows = torch.eye(len(outputs), dtype=outputs.dtype)
+            grads = torch.autograd.grad(outputs, self.actions, rows, is_grads_batched=True)[0]
+            self.gradient, self.jacobian = grads[0], grads[1:].reshape(len(self.margins), -1).numpy()
+        else:
+            self.gradient = torch.autograd.grad(total, self.actions)[0]
+            self.jacobian = np.zeros((len(self.margins), self.actions.numel()))
+        self.x, self.value = x.copy(), float(total.detach())
         self.evaluations += 1
         worst = float(self.margins.detach().min()) if len(self.margins) else 0.0
         feasible = worst >= -FEASIBILITY_TOLERANCE
@@ -138,11 +147,6 @@ class _Evaluations:
 
     def constraint_jacobian(self, x: np.ndarray) -> np.ndarray:
         self._at(x)
-        if self.jacobian is None:
-            rows = torch.eye(len(self.margins), dtype=self.margins.dtype)  # every row in one batched pass
-            jacobian = torch.autograd.grad(self.margins, self.actions, rows, retain_graph=True,
-                                           is_grads_batched=True)[0]
-            self.jacobian = jacobian.reshape(len(rows), -1).numpy()
         return self.jacobian
 
 
