@@ -100,8 +100,8 @@ def main() -> None:
     start_obs, window_actions = torch.cat(obs_starts), torch.cat(action_windows)
     true_cumulative = torch.cat(true_windows)
 
-    planning = planning_dtype(cfg.planner.precision, torch.device("cpu"))  # as the run planned here
-    precisions = sorted({str(planning).removeprefix("torch."), "float32"})
+    planning = str(planning_dtype(cfg.planner.precision, torch.device("cpu"))).removeprefix("torch.")  # here
+    precisions = sorted({planning, "float32"})
     rows = []
     for precision in precisions:
         network = model.planning_view(getattr(torch, precision))
@@ -125,7 +125,7 @@ def main() -> None:
     (args.out / "model_horizon_error.json").write_text(json.dumps(
         {"run": str(args.run), "checkpoint": path.name, "episodes_of": [str(s) for s in sources],
          "episode_steps_per_run": lengths, "starts": len(start_obs),
-         "planning_dtype_here": str(planning).removeprefix("torch."),
+         "planning_dtype_here": planning,
          "rows": rows}, indent=1))
 
 

@@ -186,6 +186,11 @@ def measure(case: str, variant: str, seconds: float, warmup: int, profile_steps:
             "matmul_gflops_in_kernels": (flops * profile_steps / 1e9) / (matmul_us / 1e6) if matmul_us else None}
 
 
+def percent(value: float | None, width: int) -> str:
+    """A share as a right-aligned percentage, ``-`` where there is none."""
+    return f"{'-':>{width}} " if value is None else f"{100 * value:>{width}.0f}%"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--cases", nargs="+", default=["cartpole", "cartpole_paper", "halfcheetah", "halfcheetah_cpu"])
@@ -235,9 +240,6 @@ def main() -> None:
             out.write_text(json.dumps({"peak_gflops": peak, "threads": torch.get_num_threads(),
                                        "torch": torch.__version__, "rows": rows}, indent=1))
             speedup = f"{row['speedup_vs_baseline']:.2f}" if row["speedup_vs_baseline"] else "-"
-            def percent(value: float | None, width: int) -> str:
-                return f"{'-':>{width}} " if value is None else f"{100 * value:>{width}.0f}%"
-
             print(f"{case:<15} {variant:<21} {row['ms_per_step']:>9.1f} {speedup:>7} {row['gflop_per_step']:>10.2f} "
                   f"{row['achieved_gflops']:>8.0f} {percent(row['fraction_of_peak'], 6)} "
                   f"{percent(row['kernel_fraction_of_peak'], 11)} {percent(row['share_outside_matmul'], 9)}",

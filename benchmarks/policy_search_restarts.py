@@ -33,7 +33,6 @@ from pets.build import build  # noqa: E402
 from pets.checkpoint import CheckpointError, checkpoint_path, load_checkpoint, load_latest_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
 from pets.control.pilco import long_term_cost, optimize_policy  # noqa: E402
-from pets.models.gp import se_kernel  # noqa: E402
 from pets.rollout import run_episode, scratch_buffer  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
 from pets.video import close_env  # noqa: E402
@@ -45,8 +44,7 @@ def flat_fraction(policy: torch.nn.Module) -> float:
     if not hasattr(policy, "centres"):
         return math.nan
     with torch.no_grad():
-        pre = torch.einsum("emn,en->me", se_kernel(policy.centres, policy.centres, policy._params()), policy.weights)
-        distance = (pre.abs() % math.pi - math.pi / 2).abs()
+        distance = (policy.pre_squash(policy.centres).abs() % math.pi - math.pi / 2).abs()
         return float((distance < 0.2).double().mean())
 
 

@@ -20,7 +20,7 @@ import torch
 from pets.buffer import ReplayBuffer
 from pets.config import Config, ConfigError
 from pets.control.gp_mpc import GPMPCAgent
-from pets.control.mpc import MPCAgent, native_bfloat16
+from pets.control.mpc import MPCAgent
 from pets.control.pilco import PILCOAgent
 from pets.control.random import RandomAgent
 from pets.memory import check_memory
@@ -140,9 +140,5 @@ def _build_on(cfg: Config, task: Task, env: gym.Env, device: torch.device, recor
         agent = GPMPCAgent(model, task, cfg.gp_mpc, space.low, space.high)
     else:
         agent = MPCAgent(model, task, cfg.planner, space.low, space.high, planner_generator)
-        if cfg.planner.precision == "auto":
-            native = {True: "yes", False: "no", None: "unknown"}[native_bfloat16(device)]
-            print(f"planner.precision=auto: planning in {str(agent.dtype).removeprefix('torch.')} "
-                  f"(native bf16 matmuls on this {device.type}: {native})", flush=True)
     threads = ThreadBudget(cfg.threads)  # this run's share of the cores, kept up to date
     return Parts(env, model, agent, random_agent, buffer, device, max_steps, fit_rng, threads, record_video)

@@ -18,6 +18,7 @@ import pets  # noqa: F401  (registers pets/ envs)
 from pets.build import build
 from pets.checkpoint import CHECKPOINT_DIR, CheckpointError, load_latest_checkpoint
 from pets.config import ConfigError, flatten, load_config, to_yaml
+from pets.control.mpc import native_bfloat16
 from pets.logger import Logger
 from pets.tasks import UnsupportedTaskError, get_task
 from pets.trainer import Trainer
@@ -79,7 +80,12 @@ def main(argv: list[str] | None = None, on_start: Callable[[Path], None] | None 
     logger.hparams(flatten(cfg), COMPARED_METRICS)
     dtype = getattr(trainer.parts.agent, "dtype", None)  # planner.precision as resolved on this machine
     if dtype is not None:
-        logger.text("planner/dtype", str(dtype).removeprefix("torch."))
+        name = str(dtype).removeprefix("torch.")
+        logger.text("planner/dtype", name)
+        if cfg.planner.precision == "auto":
+            native = {True: "yes", False: "no", None: "unknown"}[native_bfloat16(trainer.parts.device)]
+            print(f"planner.precision=auto: planning in {name} (native bf16 matmuls on this "
+                  f"{trainer.parts.device.type}: {native})", flush=True)
     print(f"run directory: {run_dir}", flush=True)
     if on_start:
         on_start(run_dir)

@@ -88,9 +88,12 @@ class RBFPolicy(nn.Module):
         eye = torch.eye(len(self.centres), dtype=gram.dtype)
         return torch.linalg.solve(gram + self.target_noise**2 * eye, self.targets[..., None])[..., 0]
 
+    def pre_squash(self, z: Tensor) -> Tensor:
+        """``z [N, Dz]`` -> the network's output before the squash ``[N, F]``."""
+        return torch.einsum("emn,en->me", se_kernel(z.double(), self.centres, self._params()), self.weights)
+
     def forward(self, z: Tensor) -> Tensor:
-        flat = z.double().reshape(-1, z.shape[-1])
-        pre = torch.einsum("emn,en->me", se_kernel(flat, self.centres, self._params()), self.weights)
+        pre = self.pre_squash(z.reshape(-1, z.shape[-1]))
         return self._squash(pre, self.u_max).reshape(*z.shape[:-1], len(self.u_max))
 
     def moments(self, mean: Tensor, cov: Tensor) -> tuple[Gaussian, Tensor]:
