@@ -171,6 +171,14 @@ class PilcoConfig:
     """Add the GP's noise variance to the predicted state at every step of policy search (noise
     as process noise). False propagates the latent function's variance only, as the MATLAB
     reference's propagated.m does: right where the noise is in the sensors, not the dynamics."""
+    measurement_noise: bool = False
+    """Policy search lets the policy act on a noisy measurement of the predicted state, with half
+    the GP's noise variance per entry (the noise of a state difference is two measurements'), as
+    the MATLAB reference's propagated.m does: right where the noise is in the sensors."""
+    compile: bool = False
+    """Run each step of policy search's propagation as one ``torch.compile``d graph (inductor,
+    which needs a C++ compiler): 2-4x faster evaluations after a compile of about a minute per
+    process (docs/results.md); where compiling fails, one warning and eager steps."""
     centres: int = 10
     """RBF centres (the MATLAB reference's cart-pole: 10)."""
     iterations: int = 150

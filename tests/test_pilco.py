@@ -35,12 +35,15 @@ def start() -> Gaussian:
                     torch.tensor([[0.05, 0.01], [0.01, 0.08]], dtype=torch.float64))
 
 
-def sample_next_states(gp, policy, state, samples=100_000, seed=0, noise=True):
+def sample_next_states(gp, policy, state, samples=100_000, seed=0, noise=True, measurement_noise=None):
     g = torch.Generator().manual_seed(seed)
     x = state.mean + torch.randn(samples, 2, generator=g, dtype=torch.float64) @ torch.linalg.cholesky(state.cov).T
     z = torch.cat([x, torch.sin(x[:, 1:]), torch.cos(x[:, 1:])], 1)
+    y = x  # what the policy sees
+    if measurement_noise is not None:
+        y = x + torch.randn(x.shape, generator=g, dtype=torch.float64) * measurement_noise.sqrt()
     with torch.no_grad():
-        u = policy(z)
+        u = policy(torch.cat([y, torch.sin(y[:, 1:]), torch.cos(y[:, 1:])], 1))
     joint = torch.cat([z, u], 1)
     gp_in = joint[:, gp_input_index(2, ANGLES, 1)]
     mean, var = gp.predict(gp_in)
@@ -49,15 +52,16 @@ def sample_next_states(gp, policy, state, samples=100_000, seed=0, noise=True):
     return x + f
 
 
-def check_one_step(policy, gp=None, noise=True):
+def check_one_step(policy, gp=None, noise=True, measurement_noise=None):
     gp, state = gp or pendulum_like_gp(), start()
-    predicted = propagate(state, policy, gp, ANGLES, noise=noise)
-    nxt = sample_next_states(gp, policy, state, noise=noise)
+    predicted = propagate(state, policy, gp, ANGLES, noise=noise, measurement_noise=measurement_noise)
+    nxt = sample_next_states(gp, policy, state, noise=noise, measurement_noise=measurement_noise)
     mc_mean, centred = nxt.mean(0), nxt - nxt.mean(0)
     mc_cov = centred.T @ centred / len(nxt)
     scale = mc_cov.diagonal().sqrt()
     assert ((predicted.mean - mc_mean).abs() / scale).max() < 0.03
     assert ((predicted.cov - mc_cov).abs() / (scale[:, None] * scale[None])).max() < 0.05
+    return predicted
 
 
 def test_one_step_with_a_linear_policy_agrees_with_monte_carlo():
@@ -76,6 +80,21 @@ def test_one_step_with_the_reference_saturation_agrees_with_monte_carlo():
     with torch.no_grad():
         policy.targets.mul_(10)
     check_one_step(policy)
+
+
+def test_a_policy_acting_on_noisy_measurements_agrees_with_monte_carlo():
+    """The policy sees ``x + e``, ``e ~ N(0, diag(0.1, 0.2))``: the next state's moments agree
+    with sampling the noisy measurement, and those of a policy that sees the state itself do not
+    (the noise matters here beyond the tolerance)."""
+    policy = RBFPolicy(4, torch.tensor([2.0]), centres=10, generator=torch.Generator().manual_seed(2), squash="gsat")
+    with torch.no_grad():
+        policy.targets.mul_(10)
+    noise = torch.tensor([0.1, 0.2], dtype=torch.float64)
+    check_one_step(policy, measurement_noise=noise)
+    clean = propagate(start(), policy, pendulum_like_gp(), ANGLES)
+    nxt = sample_next_states(pendulum_like_gp(), policy, start(), measurement_noise=noise)
+    scale = nxt.std(0)
+    assert ((clean.mean - nxt.mean(0)).abs() / scale).max() > 0.03  # the tolerance check_one_step allows
 
 
 @pytest.mark.parametrize("noise", [True, False])
@@ -264,3 +283,53 @@ def test_a_pilco_run_repeats_itself_given_its_seed(tmp_path):
     # The first 10 actions are the random trial's; the policy's trial follows.
     np.testing.assert_array_equal(actions[0][10:], actions[1][10:])
     assert not np.array_equal(actions[0][10:], actions[2][10:])
+
+
+def _cost_and_gradient(policy, gp, compiled):
+    cost = saturating_cost(ANGLES, torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64),
+                           torch.eye(4, dtype=torch.float64) / 0.5**2)
+    policy.zero_grad()
+    value, _ = long_term_cost(start(), policy, gp, ANGLES, cost, horizon=3, noise=False, compiled=compiled)
+    value.backward()
+    return value.detach(), [p.grad.clone() for p in policy.parameters()]
+
+
+def test_compiled_steps_give_the_eager_cost_and_gradient_at_every_training_set_size():
+    """``pilco.compile``: the same cost and gradient as eager steps (to rounding), and one graph
+    for a training set that grows (a fit's new size compiles nothing new)."""
+    import torch._dynamo.utils
+
+    from pets.control import pilco
+
+    policy = RBFPolicy(4, torch.tensor([2.0]), centres=5, generator=torch.Generator().manual_seed(6), squash="gsat")
+    full = pendulum_like_gp()
+    smaller = ExactGP(full.inputs[:50], full.targets[:50], full.params)
+    torch._dynamo.reset()
+    pilco._compiled.update(step=None, failed=False)
+    for gp in (full, smaller):
+        eager, compiled = _cost_and_gradient(policy, gp, False), _cost_and_gradient(policy, gp, True)
+        torch.testing.assert_close(compiled[0], eager[0], rtol=1e-10, atol=1e-12)
+        for a, b in zip(compiled[1], eager[1]):
+            torch.testing.assert_close(a, b, rtol=1e-8, atol=1e-10)
+        if gp is full:
+            graphs = torch._dynamo.utils.counters["stats"]["unique_graphs"]
+    assert not pilco._compiled["failed"]
+    assert torch._dynamo.utils.counters["stats"]["unique_graphs"] == graphs
+
+
+def test_a_compiler_that_fails_warns_once_and_the_steps_run_eagerly(monkeypatch):
+    from pets.control import pilco
+
+    def broken(fn, **_):
+        def call(*args):
+            raise RuntimeError("no C++ compiler found")
+        return call
+
+    monkeypatch.setattr(torch, "compile", broken)
+    monkeypatch.setattr(pilco, "_compiled", {"step": None, "failed": False})
+    policy = RBFPolicy(4, torch.tensor([2.0]), centres=5, generator=torch.Generator().manual_seed(6))
+    with pytest.warns(UserWarning, match="pilco.compile: torch.compile failed .*no C\\+\\+ compiler found"):
+        value, grads = _cost_and_gradient(policy, pendulum_like_gp(), True)
+    eager = _cost_and_gradient(policy, pendulum_like_gp(), False)
+    torch.testing.assert_close(value, eager[0])
+    assert pilco._compiled["failed"]

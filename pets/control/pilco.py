@@ -13,6 +13,7 @@ expected saturating cost; its gradient comes from autograd through every step.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable
 from typing import Any, NamedTuple, Protocol
 
@@ -34,11 +35,24 @@ class GaussianPolicy(Protocol):
 
 
 def propagate(state: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...],
-              noise: bool = True) -> Gaussian:
+              noise: bool = True, measurement_noise: Tensor | None = None) -> Gaussian:
     """``N(m [D], S [D, D])`` -> the moment-matched distribution of the next state ``[D]``
-    (``noise``: with the GP's noise variance added, as process noise; ``gp_step``)."""
+    (``noise``: with the GP's noise variance added, as process noise; ``gp_step``).
+
+    ``measurement_noise`` (variances ``[D]``): the policy acts on a noisy measurement of the
+    state, ``x + e`` with ``e ~ N(0, diag(measurement_noise))``, as the MATLAB reference's
+    propagated.m has it (there half the GP's noise variance per output: the noise of a state
+    difference is that of two measurements). The action's moments are then those at the
+    measurement's distribution, and its covariance with the true state goes through the
+    measurement: ``cov[z, u] = cov[z] cov[z_measured]^-1 cov[z_measured, u]`` (the reference's
+    linear-Gaussian link)."""
     z = trig_augment(state.mean, state.cov, list(angles))
-    action, cross_zu = policy.moments(z.mean, z.cov)
+    if measurement_noise is None:
+        action, cross_zu = policy.moments(z.mean, z.cov)
+    else:
+        measured = trig_augment(state.mean, state.cov + torch.diag(measurement_noise), list(angles))
+        action, cross_measured = policy.moments(measured.mean, measured.cov)
+        cross_zu = z.cov @ torch.linalg.solve(measured.cov, cross_measured)
     joint_mean = torch.cat([z.mean, action.mean])
     joint_cov = torch.cat([torch.cat([z.cov, cross_zu], 1), torch.cat([cross_zu.T, action.cov], 1)], 0)
     return gp_step(state, Gaussian(joint_mean, joint_cov), gp, angles, noise)
@@ -85,25 +99,79 @@ def with_constraint_cost(cost: Callable[[Gaussian], Tensor], constraints, weight
     return total
 
 
+def _step(mean: Tensor, cov: Tensor, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...],
+          cost: Callable[[Gaussian], Tensor], noise: bool, measurement_noise: Tensor | None
+          ) -> tuple[Tensor, Tensor, Tensor]:
+    nxt = propagate(Gaussian(mean, cov), policy, gp, angles, noise, measurement_noise)
+    return nxt.mean, nxt.cov, cost(nxt)
+
+
+_compiled: dict[str, Any] = {"step": None, "failed": False}
+
+
+def _compiled_step() -> Callable | None:
+    """``_step`` through ``torch.compile`` (inductor), made once per process, or None where
+    compiling failed before."""
+    if _compiled["failed"]:
+        return None
+    if _compiled["step"] is None:
+        # inductor's own lowering calls a deprecated torch helper, a FutureWarning per kernel
+        warnings.filterwarnings("ignore", message=r".*torch\._prims_common\.check.* is deprecated",
+                                category=FutureWarning)
+        # Without SIMD code: inductor's vectorised kernels corrupted the heap here (torch 2.13, an
+        # AVX2 CPU, a 2-entry state: "malloc_consolidate(): unaligned fastbin chunk"); the gain is
+        # the fused dispatch, not the vector width, at these sizes.
+        _compiled["step"] = torch.compile(_step, options={"cpp.simdlen": 1})
+    return _compiled["step"]
+
+
+def _mark_training_set_dynamic(gp: ExactGP) -> None:
+    """The GP's training-set size as a symbolic dimension of the compiled graph, so that one graph
+    serves every size the data grow through (the other sizes, the state's and the action's, stay
+    fixed and specialised)."""
+    n = len(gp.inputs)
+    for tensor in vars(gp).values():
+        if isinstance(tensor, Tensor):
+            for dim, size in enumerate(tensor.shape):
+                if size == n:
+                    torch._dynamo.maybe_mark_dynamic(tensor, dim)
+
+
 def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tuple[int, ...],
                    cost: Callable[[Gaussian], Tensor], horizon: int, checkpoint_steps: bool = False,
-                   noise: bool = True) -> tuple[Tensor, list[Gaussian]]:
-    """``sum_{t=1..horizon} E[c(x_t)]`` and the predicted state distributions ``x_1 .. x_horizon``.
+                   noise: bool = True, measurement_noise: Tensor | None = None, compiled: bool = False
+                   ) -> tuple[Tensor, list[Gaussian]]:
+    """``sum_{t=1..horizon} E[c(x_t)]`` and the predicted state distributions ``x_1 .. x_horizon``
+    (``noise``, ``measurement_noise``: ``propagate``).
 
     With ``checkpoint_steps`` (and gradients on), each step keeps only its input for the backward
     pass and is recomputed there: at 300 points x 40 steps the live peak fell from 0.93 to 0.44 GB
-    and the time rose by 65% (docs/results.md), so it is off by default."""
+    and the time rose by 65% (docs/results.md), so it is off by default.
 
-    def step(mean: Tensor, cov: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-        nxt = propagate(Gaussian(mean, cov), policy, gp, angles, noise)
-        return nxt.mean, nxt.cov, cost(nxt)
-
+    With ``compiled`` (and gradients on), each step runs as one ``torch.compile``d graph: an eager
+    step is thousands of small kernels whose dispatch, not their arithmetic, takes the time at
+    PILCO's sizes (docs/results.md). The first call compiles (about a minute); where compiling
+    fails (no C++ compiler, say) a warning says so once and the steps run eagerly."""
+    step = _compiled_step() if compiled and torch.is_grad_enabled() and not checkpoint_steps else None
     total, states, mean, cov = torch.zeros((), dtype=torch.float64), [], start.mean, start.cov
+    if step is not None:  # every step's inputs alike (requiring grad), so that one graph serves all
+        mean, cov = mean.detach().clone().requires_grad_(), cov.detach().clone().requires_grad_()
+        _mark_training_set_dynamic(gp)
     for _ in range(horizon):
-        if checkpoint_steps and torch.is_grad_enabled():
-            mean, cov, step_cost = torch.utils.checkpoint.checkpoint(step, mean, cov, use_reentrant=False)
+        args = (mean, cov, policy, gp, angles, cost, noise, measurement_noise)
+        if step is not None:
+            try:
+                mean, cov, step_cost = step(*args)
+            except Exception as error:  # a compiler that cannot run here: the same step, eagerly
+                _compiled["failed"], step = True, None
+                message = str(error).strip().splitlines()[0] if str(error).strip() else ""
+                warnings.warn(f"pilco.compile: torch.compile failed ({type(error).__name__}: {message[:200]}); "
+                              "policy search runs eagerly", stacklevel=2)
+                mean, cov, step_cost = _step(*args)
+        elif checkpoint_steps and torch.is_grad_enabled():
+            mean, cov, step_cost = torch.utils.checkpoint.checkpoint(_step, *args, use_reentrant=False)
         else:
-            mean, cov, step_cost = step(mean, cov)
+            mean, cov, step_cost = _step(*args)
         states.append(Gaussian(mean, cov))
         total = total + step_cost
     return total, states
@@ -213,9 +281,13 @@ class PILCOAgent:
         """Improve the policy on the freshly fitted model; returns the predicted costs."""
         start = self.start_distribution(data)
 
+        gp = self.model.gp
+        measurement_noise = torch.exp(2 * gp.params.log_noise_std) / 2 if self.cfg.measurement_noise else None
+
         def objective_of(policy: torch.nn.Module) -> Callable[[], Tensor]:
-            return lambda: long_term_cost(start, policy, self.model.gp, self.angles, self.cost, self.horizon,
-                                          noise=self.cfg.propagate_noise)[0]
+            return lambda: long_term_cost(start, policy, gp, self.angles, self.cost, self.horizon,
+                                          noise=self.cfg.propagate_noise, measurement_noise=measurement_noise,
+                                          compiled=self.cfg.compile)[0]
 
         if not self.placed:
             self.policy, self.placed = self._new_policy(start), True
@@ -228,8 +300,8 @@ class PILCOAgent:
             if value < best:
                 best, self.policy = value, fresh
         with torch.no_grad():
-            _, states = long_term_cost(start, self.policy, self.model.gp, self.angles, self.cost, self.horizon,
-                                       noise=self.cfg.propagate_noise)
+            _, states = long_term_cost(start, self.policy, gp, self.angles, self.cost, self.horizon,
+                                       noise=self.cfg.propagate_noise, measurement_noise=measurement_noise)
             states = [start, *states]
             self.prediction = Prediction(
                 torch.stack([s.mean for s in states]).numpy(),

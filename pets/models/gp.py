@@ -110,6 +110,8 @@ def _workspace(name: str, shape: tuple[int, ...], like: Tensor) -> Tensor:
     """A buffer kept between calls for the ``[P, n, n]`` temporaries: allocating them afresh at
     every step fragments glibc's heap (the resident memory then grows over iterations although
     the live tensors do not); reusing one buffer keeps it flat and saves the page faults."""
+    if torch.compiler.is_compiling():  # a compiled graph plans its own buffers (and a shape key would specialise it)
+        return torch.empty(shape, dtype=like.dtype, device=like.device)
     key = (name, shape, like.dtype, like.device)
     if key not in _WORKSPACE:
         if len(_WORKSPACE) >= 8:  # the training set grew: forget the old sizes
