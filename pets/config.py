@@ -174,7 +174,8 @@ class PilcoConfig:
     measurement_noise: bool = False
     """Policy search lets the policy act on a noisy measurement of the predicted state, with half
     the GP's noise variance per entry (the noise of a state difference is two measurements'), as
-    the MATLAB reference's propagated.m does: right where the noise is in the sensors."""
+    earlier versions of the MATLAB reference did (its 2016 propagated.m has the line commented
+    out): a policy that has to act on noisy sensors is searched for as one."""
     compile: bool = False
     """Run each step of policy search's propagation as one ``torch.compile``d graph (inductor,
     which needs a C++ compiler): 2-4x faster evaluations after a compile of about a minute per

@@ -318,18 +318,52 @@ def test_compiled_steps_give_the_eager_cost_and_gradient_at_every_training_set_s
 
 
 def test_a_compiler_that_fails_warns_once_and_the_steps_run_eagerly(monkeypatch):
+    from torch._inductor.exc import InvalidCxxCompiler
+
     from pets.control import pilco
 
     def broken(fn, **_):
         def call(*args):
-            raise RuntimeError("no C++ compiler found")
+            raise InvalidCxxCompiler()
         return call
 
     monkeypatch.setattr(torch, "compile", broken)
     monkeypatch.setattr(pilco, "_compiled", {"step": None, "failed": False})
     policy = RBFPolicy(4, torch.tensor([2.0]), centres=5, generator=torch.Generator().manual_seed(6))
-    with pytest.warns(UserWarning, match="pilco.compile: torch.compile failed .*no C\\+\\+ compiler found"):
+    with pytest.warns(UserWarning, match="pilco.compile: torch.compile cannot compile here .*C\\+\\+ compiler"):
         value, grads = _cost_and_gradient(policy, pendulum_like_gp(), True)
     eager = _cost_and_gradient(policy, pendulum_like_gp(), False)
     torch.testing.assert_close(value, eager[0])
     assert pilco._compiled["failed"]
+
+
+def test_an_error_of_the_step_itself_is_not_taken_for_a_compiler_failure(monkeypatch):
+    """A step that fails eagerly too (here its cost factorises a singular matrix) raises as it
+    would without compiling, and compiling stays on; one that fails only compiled runs eagerly
+    once, and compiling stays on."""
+    from pets.control import pilco
+
+    monkeypatch.setattr(pilco, "_compiled", {"step": pilco._step, "failed": False})  # eager stands in
+    policy = RBFPolicy(4, torch.tensor([2.0]), centres=5, generator=torch.Generator().manual_seed(6))
+
+    def cost(state):
+        return torch.linalg.cholesky(torch.zeros_like(state.cov)).sum()
+
+    with pytest.raises(torch.linalg.LinAlgError):
+        long_term_cost(start(), policy, pendulum_like_gp(), ANGLES, cost, horizon=2, compiled=True)
+    assert not pilco._compiled["failed"]
+
+    calls = []
+
+    def flaky(*args):
+        calls.append(1)
+        if len(calls) == 1:
+            raise torch.linalg.LinAlgError("the compiled kernels' singular solve")
+        return pilco._step(*args)
+
+    monkeypatch.setattr(pilco, "_compiled", {"step": flaky, "failed": False})
+    plain = saturating_cost(ANGLES, torch.zeros(4, dtype=torch.float64), torch.eye(4, dtype=torch.float64))
+    value, _ = long_term_cost(start(), policy, pendulum_like_gp(), ANGLES, plain, horizon=3, compiled=True)
+    eager, _ = long_term_cost(start(), policy, pendulum_like_gp(), ANGLES, plain, horizon=3)
+    torch.testing.assert_close(value, eager)
+    assert len(calls) == 3 and not pilco._compiled["failed"]  # steps 2 and 3 compiled again

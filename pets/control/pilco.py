@@ -40,9 +40,10 @@ def propagate(state: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles: tupl
     (``noise``: with the GP's noise variance added, as process noise; ``gp_step``).
 
     ``measurement_noise`` (variances ``[D]``): the policy acts on a noisy measurement of the
-    state, ``x + e`` with ``e ~ N(0, diag(measurement_noise))``, as the MATLAB reference's
-    propagated.m has it (there half the GP's noise variance per output: the noise of a state
-    difference is that of two measurements). The action's moments are then those at the
+    state, ``x + e`` with ``e ~ N(0, diag(measurement_noise))``, as earlier versions of the
+    MATLAB reference did (half the GP's noise variance per output: the noise of a state
+    difference is that of two measurements; its 2016 propagate.m and propagated.m keep the line,
+    commented out, and so propagate without it). The action's moments are then those at the
     measurement's distribution, and its covariance with the true state goes through the
     measurement: ``cov[z, u] = cov[z] cov[z_measured]^-1 cov[z_measured, u]`` (the reference's
     linear-Gaussian link)."""
@@ -125,6 +126,14 @@ def _compiled_step() -> Callable | None:
     return _compiled["step"]
 
 
+def _is_compiler_error(error: Exception) -> bool:
+    """Whether ``error`` is torch.compile's own (tracing, lowering, the C++ compiler), not the step's."""
+    from torch._dynamo.exc import TorchDynamoException
+    from torch._inductor.exc import CppCompileError, InvalidCxxCompiler
+
+    return isinstance(error, TorchDynamoException | CppCompileError | InvalidCxxCompiler)
+
+
 def _mark_training_set_dynamic(gp: ExactGP) -> None:
     """The GP's training-set size as a symbolic dimension of the compiled graph, so that one graph
     serves every size the data grow through (the other sizes, the state's and the action's, stay
@@ -150,8 +159,8 @@ def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles:
 
     With ``compiled`` (and gradients on), each step runs as one ``torch.compile``d graph: an eager
     step is thousands of small kernels whose dispatch, not their arithmetic, takes the time at
-    PILCO's sizes (docs/results.md). The first call compiles (about a minute); where compiling
-    fails (no C++ compiler, say) a warning says so once and the steps run eagerly."""
+    PILCO's sizes (docs/results.md). The first call compiles (about a minute); where torch.compile
+    cannot compile (no C++ compiler, say), a warning says so once and the steps run eagerly."""
     step = _compiled_step() if compiled and torch.is_grad_enabled() and not checkpoint_steps else None
     total, states, mean, cov = torch.zeros((), dtype=torch.float64), [], start.mean, start.cov
     if step is not None:  # every step's inputs alike (requiring grad), so that one graph serves all
@@ -162,12 +171,17 @@ def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles:
         if step is not None:
             try:
                 mean, cov, step_cost = step(*args)
-            except Exception as error:  # a compiler that cannot run here: the same step, eagerly
-                _compiled["failed"], step = True, None
-                message = str(error).strip().splitlines()[0] if str(error).strip() else ""
-                warnings.warn(f"pilco.compile: torch.compile failed ({type(error).__name__}: {message[:200]}); "
-                              "policy search runs eagerly", stacklevel=2)
+            except Exception as error:
+                # The same step, eagerly: where it fails too (a singular matrix, say), the error is
+                # the step's, not the compiler's, and goes up as it would without compiling. Where
+                # only the compiled kernels failed at run time (their rounding at a near-singular
+                # solve), this step alone runs eagerly.
                 mean, cov, step_cost = _step(*args)
+                if _is_compiler_error(error):
+                    _compiled["failed"], step = True, None
+                    message = str(error).strip().splitlines()[0] if str(error).strip() else ""
+                    warnings.warn(f"pilco.compile: torch.compile cannot compile here ({type(error).__name__}: "
+                                  f"{message[:200]}); policy search runs eagerly", stacklevel=2)
         elif checkpoint_steps and torch.is_grad_enabled():
             mean, cov, step_cost = torch.utils.checkpoint.checkpoint(_step, *args, use_reentrant=False)
         else:
