@@ -4,7 +4,9 @@
 # squashed by the reference's gSat, improved by L-BFGS on the predicted cost after every fit
 # (100 iterations, and once more from a fresh policy: the better wins). The env adds the
 # reference's 0.01 sensor noise to every observation; as in the reference's propagated.m, the
-# GP's noise is not propagated as process noise. One random trial first.
+# GP's noise is not propagated as process noise, and (as in its earlier versions) the policy
+# acts on a noisy measurement of the predicted state. Each propagation step runs compiled
+# (torch.compile; eager, with one warning, where there is no C++ compiler). One random trial first.
 task: cartpole_pilco
 controller: pilco
 trials: 10
@@ -19,6 +21,8 @@ pilco:
   centres: 10
   squash: gsat
   propagate_noise: false
+  measurement_noise: true
+  compile: true
   iterations: 100
   restarts: 1
   start_std: 0.1

@@ -16,6 +16,8 @@ pilco:
   centres: 10
   squash: gsat
   propagate_noise: false
+  measurement_noise: true
+  compile: true
   constraint_cost: 1.0
   iterations: 100
   restarts: 1

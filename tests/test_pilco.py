@@ -13,8 +13,8 @@ from pets.models.moments import Gaussian
 
 ANGLES = (1,)  # state [position, angle]
 TINY_PILCO = ["trials=1", "trial_length=10", "pilco.iterations=3", "pilco.centres=5", "model.gp_iterations=5",
-              "progress=false"]
-"""Overrides that make a PILCO config's run a one-trial check of seconds."""
+              "pilco.compile=false", "progress=false"]
+"""Overrides that make a PILCO config's run a one-trial check of seconds (a compile takes a minute)."""
 
 
 def pendulum_like_gp(seed: int = 0, noise_std: float = 0.01) -> ExactGP:
