@@ -32,7 +32,7 @@ sys.path.insert(0, str(ROOT))
 from pets.build import build  # noqa: E402
 from pets.checkpoint import CheckpointError, checkpoint_path, load_checkpoint, load_latest_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
-from pets.control.pilco import long_term_cost, optimize_policy  # noqa: E402
+from pets.control.pilco import optimize_policy  # noqa: E402
 from pets.rollout import run_episode, scratch_buffer  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
 from pets.video import close_env  # noqa: E402
@@ -78,11 +78,9 @@ def main() -> None:
     data = parts.buffer
     data.load_state_dict(state["buffer"])
     start = agent.start_distribution(data.transitions())
-    gp = parts.model.gp
 
-    def objective_of(policy):
-        return lambda: long_term_cost(start, policy, gp, agent.angles, agent.cost, agent.horizon,
-                                      noise=cfg.pilco.propagate_noise)[0]
+    def objective_of(policy):  # the agent's own objective: its config's noise settings, compiled or not
+        return agent.objective(start, policy)
 
     def real_return(policy) -> float:
         agent.policy = policy

@@ -23,6 +23,7 @@ import json
 import sys
 import threading
 import time
+from functools import partial
 from pathlib import Path
 
 import torch
@@ -109,7 +110,7 @@ def main() -> None:
             compile_s = time.perf_counter() - tic
             value_diff = abs(value - reference[0])
             grad_diff = max(float((a - b).abs().max()) for a, b in zip(grads, reference[1]))
-        seconds, after_each, before, peak = timed(lambda: evaluate(compiled), args.iterations)  # noqa: B023
+        seconds, after_each, before, peak = timed(partial(evaluate, compiled), args.iterations)
         rows.append({"mode": mode, "checkpoint_steps": args.checkpoint_steps, "points": n, "horizon": args.horizon,
                      "centres": args.centres, "iterations": args.iterations, "threads": torch.get_num_threads(),
                      "seconds": seconds, "median_s": sorted(seconds)[len(seconds) // 2], "compile_s": compile_s,

@@ -294,7 +294,7 @@ def _cost_and_gradient(policy, gp, compiled):
     return value.detach(), [p.grad.clone() for p in policy.parameters()]
 
 
-def test_compiled_steps_give_the_eager_cost_and_gradient_at_every_training_set_size():
+def test_compiled_steps_give_the_eager_cost_and_gradient_at_every_training_set_size(monkeypatch):
     """``pilco.compile``: the same cost and gradient as eager steps (to rounding), and one graph
     for a training set that grows (a fit's new size compiles nothing new)."""
     import torch._dynamo.utils
@@ -305,7 +305,7 @@ def test_compiled_steps_give_the_eager_cost_and_gradient_at_every_training_set_s
     full = pendulum_like_gp()
     smaller = ExactGP(full.inputs[:50], full.targets[:50], full.params)
     torch._dynamo.reset()
-    pilco._compiled.update(step=None, failed=False)
+    monkeypatch.setattr(pilco, "_compiled", {"step": None, "failed": False})
     for gp in (full, smaller):
         eager, compiled = _cost_and_gradient(policy, gp, False), _cost_and_gradient(policy, gp, True)
         torch.testing.assert_close(compiled[0], eager[0], rtol=1e-10, atol=1e-12)

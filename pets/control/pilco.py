@@ -291,31 +291,33 @@ class PILCOAgent:
         starts = torch.as_tensor(data.obs[:: self.horizon], dtype=torch.float64)  # trials of fixed length
         return Gaussian(starts.mean(0), self.cfg.start_std**2 * torch.eye(starts.shape[1], dtype=torch.float64))
 
+    def predict(self, start: Gaussian, policy: torch.nn.Module) -> tuple[Tensor, list[Gaussian]]:
+        """``long_term_cost`` of ``policy`` from ``start`` on the fitted GP, as policy search sees it
+        (the config's noise settings; compiled steps where ``pilco.compile`` and gradients are on)."""
+        gp = self.model.gp
+        measurement_noise = torch.exp(2 * gp.params.log_noise_std) / 2 if self.cfg.measurement_noise else None
+        return long_term_cost(start, policy, gp, self.angles, self.cost, self.horizon, noise=self.cfg.propagate_noise,
+                              measurement_noise=measurement_noise, compiled=self.cfg.compile)
+
+    def objective(self, start: Gaussian, policy: torch.nn.Module) -> Callable[[], Tensor]:
+        """What policy search minimises over ``policy``'s parameters: its predicted long-term cost."""
+        return lambda: self.predict(start, policy)[0]
+
     def update(self, data) -> dict[str, float]:
         """Improve the policy on the freshly fitted model; returns the predicted costs."""
         start = self.start_distribution(data)
-
-        gp = self.model.gp
-        measurement_noise = torch.exp(2 * gp.params.log_noise_std) / 2 if self.cfg.measurement_noise else None
-
-        def objective_of(policy: torch.nn.Module) -> Callable[[], Tensor]:
-            return lambda: long_term_cost(start, policy, gp, self.angles, self.cost, self.horizon,
-                                          noise=self.cfg.propagate_noise, measurement_noise=measurement_noise,
-                                          compiled=self.cfg.compile)[0]
-
         if not self.placed:
             self.policy, self.placed = self._new_policy(start), True
         with torch.no_grad():
-            before = float(objective_of(self.policy)())
-        best = optimize_policy(self.policy, objective_of(self.policy), self.cfg.iterations)
+            before = float(self.objective(start, self.policy)())
+        best = optimize_policy(self.policy, self.objective(start, self.policy), self.cfg.iterations)
         for _ in range(self.cfg.restarts):
             fresh = self._new_policy(start)
-            value = optimize_policy(fresh, objective_of(fresh), self.cfg.iterations)
+            value = optimize_policy(fresh, self.objective(start, fresh), self.cfg.iterations)
             if value < best:
                 best, self.policy = value, fresh
         with torch.no_grad():
-            _, states = long_term_cost(start, self.policy, gp, self.angles, self.cost, self.horizon,
-                                       noise=self.cfg.propagate_noise, measurement_noise=measurement_noise)
+            _, states = self.predict(start, self.policy)
             states = [start, *states]
             self.prediction = Prediction(
                 torch.stack([s.mean for s in states]).numpy(),
