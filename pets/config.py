@@ -79,6 +79,10 @@ class ModelConfig:
     """GP: FITC beyond gp_max_points transitions (the MATLAB reference's choice), else a random subset."""
     gp_iterations: int = 100
     """GP: L-BFGS iterations of the marginal-likelihood fit."""
+    vin_mass: str = "constant"
+    """VIN models: a learned constant mass (velocity Verlet, explicit), or ``configuration``: a
+    learned ``M(q)`` (an MLP), whose variational step carries the velocity-quadratic forces
+    (centrifugal, Coriolis) and solves a small fixed point per step."""
     normalize_targets: bool = False
     """Standardise the regression targets (deltas, learned reward) per dimension, so that every
     output weighs alike in the loss and in elite selection; folded back out for planning."""
@@ -300,6 +304,8 @@ def validate(cfg: Config) -> Config:
            f"must be one of {tuple(ACTIVATIONS)}, got {m.activation!r}")
     _check(not (m.type.startswith("VIN") and m.activation == "relu"), "model.activation",
            "a VIN's potential is differentiated in training: use a smooth activation (tanh, silu, ...), not relu")
+    _check(m.vin_mass in ("constant", "configuration"), "model.vin_mass",
+           f"must be constant or configuration, got {m.vin_mass!r}")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
            f"must be one of {tuple(PROPAGATIONS)}, got {p.propagation!r}")
     _check(p.optimizer in OPTIMIZERS, "planner.optimizer",

@@ -10,7 +10,17 @@ import torch
 from pets.config import ModelConfig, load_config
 from pets.models import MODELS
 from pets.models.base import Transitions
-from pets.models.vin import InverseMass, Potential, VerletVIN, newtonian_step, rotate, so2_verlet_step, verlet_step
+from pets.models.vin import (
+    InverseMass,
+    MassMatrix,
+    Potential,
+    VerletVIN,
+    configuration_mass_step,
+    newtonian_step,
+    rotate,
+    so2_verlet_step,
+    verlet_step,
+)
 from pets.planning.propagation import rollout_returns
 from pets.tasks import Task, UnsupportedTaskError
 
@@ -187,6 +197,132 @@ def test_damping_removes_the_modified_energy_monotonically(damping):
         energy = new_energy
 
 
+# --- a configuration-dependent mass: a pendulum on a free cart --------------------------------
+# q = (x, theta), theta = 0 hanging down, bob of mass MP at distance ELL: the cart-pole's mass
+# matrix couples the two through cos(theta), and its equations carry the centrifugal force.
+MC, MP, ELL, G = 1.0, 0.3, 0.6, 9.81
+
+
+def cart_pendulum_mass(q):
+    c = torch.cos(q[..., 1])
+    top = torch.stack([torch.full_like(c, MC + MP), MP * ELL * c], -1)
+    bottom = torch.stack([MP * ELL * c, torch.full_like(c, MP * ELL**2)], -1)
+    return torch.stack([top, bottom], -2)
+
+
+def cart_pendulum_gradient(q):
+    return torch.stack([torch.zeros_like(q[..., 0]), MP * G * ELL * torch.sin(q[..., 1])], -1)
+
+
+def cart_pendulum_energy(q, v):
+    kinetic = 0.5 * (v * (cart_pendulum_mass(q) @ v.unsqueeze(-1)).squeeze(-1)).sum(-1)
+    return kinetic - MP * G * ELL * torch.cos(q[..., 1])
+
+
+def cart_pendulum_rate(q, v):
+    """The equations of motion written out: M(q) q'' = (m l sin(theta) theta'^2, -m g l sin(theta))."""
+    s = torch.sin(q[..., 1])
+    rhs = torch.stack([MP * ELL * s * v[..., 1] ** 2, -MP * G * ELL * s], -1)
+    return v, torch.linalg.solve(cart_pendulum_mass(q), rhs.unsqueeze(-1)).squeeze(-1)
+
+
+def rk4(q, v, seconds, dt):
+    for _ in range(round(seconds / dt)):
+        k1 = cart_pendulum_rate(q, v)
+        k2 = cart_pendulum_rate(q + dt / 2 * k1[0], v + dt / 2 * k1[1])
+        k3 = cart_pendulum_rate(q + dt / 2 * k2[0], v + dt / 2 * k2[1])
+        k4 = cart_pendulum_rate(q + dt * k3[0], v + dt * k3[1])
+        q = q + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        v = v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    return q, v
+
+
+CART_Q = torch.tensor([[0.0, 2.0], [0.3, -0.5]], dtype=torch.float64)
+CART_V = torch.tensor([[0.5, 1.0], [-1.0, 3.0]], dtype=torch.float64)
+
+
+def test_configuration_mass_step_solves_its_discrete_legendre_transforms():
+    """Against the discrete Lagrangian written out and differentiated by autograd: the step's end
+    point satisfies -D1 L_d - h/2 F0 = M(q0) v0 and D2 L_d + h/2 F1 = M(q1) v1, forced and damped."""
+    def discrete_lagrangian(q0, q1):
+        w = (q1 - q0) / H
+        mean_mass = 0.5 * (cart_pendulum_mass(q0) + cart_pendulum_mass(q1))
+        potential = -MP * G * ELL * (torch.cos(q0[..., 1]) + torch.cos(q1[..., 1])) / 2
+        return (H * (0.5 * (w * (mean_mass @ w.unsqueeze(-1)).squeeze(-1)).sum(-1) - potential)).sum()
+
+    push = torch.tensor([2.0, -0.5], dtype=torch.float64)
+    damping = torch.tensor([[0.4, 0.1]], dtype=torch.float64)
+    with torch.no_grad():
+        q1, v1 = configuration_mass_step(CART_Q, CART_V, H, cart_pendulum_gradient, cart_pendulum_mass,
+                                         applied_force=lambda q: push.expand_as(q), damping=damping, iterations=60)
+    q0, q1 = CART_Q.clone().requires_grad_(True), q1.clone().requires_grad_(True)
+    d1, d2 = torch.autograd.grad(discrete_lagrangian(q0, q1), (q0, q1))
+    with torch.no_grad():
+        start = (cart_pendulum_mass(CART_Q) @ CART_V.unsqueeze(-1)).squeeze(-1)
+        end = (cart_pendulum_mass(q1) @ v1.unsqueeze(-1)).squeeze(-1)
+    torch.testing.assert_close(-d1 - 0.5 * H * (push - damping * CART_V), start, rtol=0, atol=1e-12)
+    torch.testing.assert_close(d2 + 0.5 * H * (push - damping * v1), end, rtol=0, atol=1e-12)
+
+
+@torch.no_grad()  # as in planning: no graph grows over the 10k steps
+def test_configuration_mass_step_converges_at_second_order_and_keeps_the_energy():
+    # Against RK4 of the equations of motion (which carry the centrifugal term): halving the
+    # step quarters the error after 1 s.
+    truth = rk4(CART_Q, CART_V, 1.0, 1e-3)
+    errors = []
+    for h in (0.05, 0.025):
+        q, v = CART_Q, CART_V
+        for _ in range(round(1.0 / h)):
+            q, v = configuration_mass_step(q, v, h, cart_pendulum_gradient, cart_pendulum_mass, iterations=20)
+        errors.append(max((q - truth[0]).abs().max(), (v - truth[1]).abs().max()).item())
+    assert errors[0] < 0.05 and 3.5 < errors[0] / errors[1] < 4.5, errors
+    # A constant mass (frozen at the start) cannot follow the coupling: its error does not shrink.
+    frozen = torch.linalg.inv(cart_pendulum_mass(CART_Q))
+    q, v = CART_Q, CART_V
+    for _ in range(40):
+        q, v = verlet_step(q.unsqueeze(-2), v.unsqueeze(-2), 0.025, cart_pendulum_gradient, frozen)
+        q, v = q.squeeze(-2), v.squeeze(-2)
+    assert (q - truth[0]).abs().max() > 20 * errors[1]
+    # Over 3000 steps of 0.05 s (150 s) the energy error stays bounded: it oscillates, it does not drift.
+    q, v = CART_Q, CART_V
+    start = cart_pendulum_energy(q, v)
+    error = []
+    for _ in range(3000):
+        q, v = configuration_mass_step(q, v, 0.05, cart_pendulum_gradient, cart_pendulum_mass, iterations=4)
+        error.append(((cart_pendulum_energy(q, v) - start) / start.abs()).abs())
+    error = torch.stack(error)
+    assert error.max() < 0.02, error.max()
+    assert error[-1000:].max() < 1.5 * error[:1000].max()
+
+
+def test_configuration_mass_step_with_a_constant_mass_is_the_verlet_step():
+    mass = torch.tensor([[2.0, 0.5], [0.5, 1.0]], dtype=torch.float64)
+    push = torch.tensor([1.0, -2.0], dtype=torch.float64)
+    damping = torch.tensor([[0.3, 0.7]], dtype=torch.float64)
+    q, v = CART_Q.unsqueeze(0), CART_V.unsqueeze(0)  # [1, 2, dof]: one member, two states
+    expected = verlet_step(q, v, H, cart_pendulum_gradient, torch.linalg.inv(mass), lambda p: push.expand_as(p),
+                           damping.unsqueeze(0))
+    got = configuration_mass_step(q, v, H, cart_pendulum_gradient, lambda p: mass.expand(*p.shape, 2),
+                                  lambda p: push.expand_as(p), damping.unsqueeze(0), iterations=1)
+    for left, right in zip(got, expected):
+        torch.testing.assert_close(left, right, rtol=0, atol=1e-13)
+
+
+def test_mass_matrix_is_symmetric_positive_definite_periodic_and_starts_at_identity():
+    torch.manual_seed(0)
+    mass = MassMatrix(3, 2, angles=(1,), hidden_size=16).double()
+    q = torch.randn(3, 7, 2, dtype=torch.float64)
+    torch.testing.assert_close(mass(q), torch.eye(2, dtype=torch.float64).expand(3, 7, 2, 2))
+    with torch.no_grad():
+        mass.network.head.weight.normal_(0.0, 1.0)
+        mass.constant.normal_(0.0, 2.0)
+    matrix = mass(q)
+    torch.testing.assert_close(matrix, matrix.transpose(-1, -2))
+    assert (torch.linalg.eigvalsh(matrix) > 0).all()
+    torch.testing.assert_close(mass(q + torch.tensor([0.0, 2 * math.pi], dtype=torch.float64)), matrix)
+    assert not torch.allclose(mass(q + torch.tensor([0.0, 0.5], dtype=torch.float64)), matrix)
+
+
 # --- the model behind the seam -----------------------------------------------------------------
 PENDULUM_DT = 0.05
 
@@ -218,10 +354,11 @@ def pendulum_reward(obs, action, next_obs):
 PENDULUM_TASK = Task("damped_pendulum", "none", pendulum_reward, angles=(0,), positions=(0,), velocities=(1,))
 
 
-def test_vin_model_fits_a_damped_pendulum_and_plans_through_the_propagation():
+@pytest.mark.parametrize("mass", ["constant", "configuration"])
+def test_vin_model_fits_a_damped_pendulum_and_plans_through_the_propagation(mass):
     torch.manual_seed(0)
     cfg = ModelConfig(type="VIN_PE", ensemble_size=3, hidden_size=32, num_layers=2, max_epochs=25, patience=25,
-                      lr=3e-3)
+                      lr=3e-3, vin_mass=mass)
     model = MODELS["VIN_PE"](2, 1, cfg, PENDULUM_TASK, 0, PENDULUM_DT)
     history = model.fit(damped_pendulum_data(600, seed=0), np.random.default_rng(0))
     test = damped_pendulum_data(200, seed=1)

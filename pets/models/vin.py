@@ -2,8 +2,9 @@
 with forcing and dissipation for control (after Havens & Chowdhary, L4DC 2021).
 
 A VIN does not learn the step ``x -> x_next`` freely: it learns a potential energy ``U(q)``
-(an MLP), a constant mass and, for control, an input map and a damping, and steps them with a
-variational integrator. With the discrete Lagrangian (step ``h`` seconds)
+(an MLP), a constant mass (or a configuration-dependent one, ``M(q)``: see
+``configuration_mass_step``) and, for control, an input map and a damping, and steps them with a
+variational integrator. With a constant mass and the discrete Lagrangian (step ``h`` seconds)
 
     L_d(q0, q1) = h [ 1/2 ((q1 - q0) / h)^T M ((q1 - q0) / h) - (U(q0) + U(q1)) / 2 ]
 
@@ -51,6 +52,8 @@ from pets.models.gaussian_mlp import GaussianEnsemble
 
 GradientFn = Callable[[Tensor], Tensor]
 """q ``[..., dof]`` -> a generalised force or potential gradient ``[..., dof]``."""
+MassFn = Callable[[Tensor], Tensor]
+"""q ``[..., dof]`` -> a mass matrix ``[..., dof, dof]``."""
 
 
 # --- the integrators (pure) -------------------------------------------------------------------
@@ -88,6 +91,62 @@ def verlet_step(q: Tensor, v: Tensor, h: float, grad_potential: GradientFn, inve
     return q_next, v_next
 
 
+def _times(matrix: Tensor, vector: Tensor) -> Tensor:
+    """``matrix [..., dof, dof]`` times ``vector [..., dof]``."""
+    return (matrix @ vector.unsqueeze(-1)).squeeze(-1)
+
+
+def _solve(matrix: Tensor, vector: Tensor) -> Tensor:
+    """``matrix^-1 vector``, ``matrix [..., dof, dof]``, ``vector [..., dof]``."""
+    return torch.linalg.solve(matrix, vector.unsqueeze(-1)).squeeze(-1)
+
+
+def kinetic_gradient(mass: MassFn, q: Tensor, w: Tensor) -> Tensor:
+    """``d/dq (w^T M(q) w)`` at ``q [..., dof]`` with ``w [..., dof]`` held fixed."""
+    return scalar_gradient(lambda position: (w * _times(mass(position), w)).sum(-1), q)
+
+
+def configuration_mass_step(q: Tensor, v: Tensor, h: float, grad_potential: GradientFn, mass: MassFn,
+                            applied_force: GradientFn | None = None, damping: Tensor | None = None,
+                            iterations: int = 4) -> tuple[Tensor, Tensor]:
+    """One forced, damped variational step of ``L = 1/2 q_dot^T M(q) q_dot - U(q)`` with a
+    configuration-dependent mass ``M(q)`` (``mass(q) [..., N, dof, dof]``, symmetric positive
+    definite), where ``verlet_step`` needs a constant one. Shapes as ``verlet_step``'s.
+
+    The discrete Lagrangian takes the trapezoidal rule for the kinetic energy too (so the step is
+    symmetric and of second order): with ``w = (q1 - q0) / h`` and ``Mbar = (M(q0) + M(q1)) / 2``,
+    ``L_d = h [1/2 w^T Mbar w - (U(q0) + U(q1)) / 2]``. The forced Legendre transforms, with
+    ``p = M(q) v`` and ``g_i = d/dq (w^T M(q) w)`` at ``q_i``, give
+
+        Mbar w = M(q0) v0 + h/2 F0 + h/4 g_0                          (implicit in w)
+        q1 = q0 + h w
+        (M(q1) + h/2 D) v1 = Mbar w + h/4 g_1 + h/2 (-grad U(q1) + B(q1) a)
+
+    with ``F0 = -grad U(q0) + B(q0) a - D v0``. The first line is solved by ``iterations``
+    fixed-point steps from the constant-mass guess ``w = M(q0)^-1 (M(q0) v0 + h/2 F0)`` (the
+    velocity-Verlet half step); its contraction is of order ``h |dM/dq| |w| / |M|``. ``g`` carries
+    the velocity-quadratic (centrifugal, Coriolis) forces that a constant mass cannot express. With
+    a constant ``M`` (``g = 0``) the step is ``verlet_step``'s.
+    """
+    def conservative(position: Tensor) -> Tensor:
+        total = -grad_potential(position)
+        return total if applied_force is None else total + applied_force(position)
+
+    start_force = conservative(q) if damping is None else conservative(q) - damping * v
+    mass_start = mass(q)
+    momentum = _times(mass_start, v) + 0.5 * h * start_force
+    w = _solve(mass_start, momentum)
+    for _ in range(iterations):
+        mean_mass = 0.5 * (mass_start + mass(q + h * w))
+        w = _solve(mean_mass, momentum + 0.25 * h * kinetic_gradient(mass, q, w))
+    q_next = q + h * w
+    mass_next = mass(q_next)
+    end = _times(0.5 * (mass_start + mass_next), w) + 0.25 * h * kinetic_gradient(mass, q_next, w) \
+        + 0.5 * h * conservative(q_next)
+    system = mass_next if damping is None else mass_next + 0.5 * h * torch.diag_embed(damping)  # [..., 1, dof, dof]
+    return q_next, _solve(system, end)
+
+
 def rotate(embedding: Tensor, angle: Tensor) -> Tensor:
     """Rotate ``(cos, sin)`` embeddings ``[..., 2]`` by ``angle [...]`` radians."""
     c, s = embedding[..., 0], embedding[..., 1]
@@ -116,12 +175,18 @@ def so2_verlet_step(embedding: Tensor, v: Tensor, h: float, potential_gradient: 
 def scalar_gradient(function: Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
     """Gradient ``[..., d]`` of ``function(x).sum()`` at ``x [..., d]`` by autograd, also under
     ``no_grad`` (planning); itself differentiable (``create_graph``) only while grad is enabled,
-    so that a loss on it trains ``function``'s parameters."""
+    so that a loss on it trains ``function``'s parameters. A function that does not depend on
+    ``x`` (a constant) has gradient zero."""
     train = torch.is_grad_enabled()
     with torch.enable_grad():
         if not x.requires_grad:
             x = x.detach().requires_grad_(True)
-        (gradient,) = torch.autograd.grad(function(x).sum(), x, create_graph=train)
+        value = function(x).sum()
+        if not value.requires_grad:
+            return torch.zeros_like(x)
+        (gradient,) = torch.autograd.grad(value, x, create_graph=train, allow_unused=True)
+    if gradient is None:
+        return torch.zeros_like(x)
     return gradient if train else gradient.detach()
 
 
@@ -181,6 +246,38 @@ class InverseMass(nn.Module):
         return factor @ factor.transpose(-1, -2)
 
 
+class MassMatrix(nn.Module):
+    """A configuration-dependent mass ``M(q) = L(q) L(q)^T`` per member: ``L`` lower triangular,
+    a learned constant plus an MLP on ``position_features(q)``, with a softplus diagonal, so
+    symmetric positive definite for any parameters and periodic in every angle. The MLP's output
+    layer starts at zero, so ``M`` starts at the identity (as ``InverseMass`` does)."""
+
+    def __init__(self, members: int, dof: int, angles: tuple[int, ...] = (), hidden_size: int = 64,
+                 num_layers: int = 2, activation: str = "tanh",
+                 standardise: Callable[[Tensor], Tensor] | None = None):
+        super().__init__()
+        self.dof, self.angles, self.standardise = dof, tuple(angles), standardise
+        rows, columns = torch.tril_indices(dof, dof)
+        self.register_buffer("rows", rows, persistent=False)
+        self.register_buffer("columns", columns, persistent=False)
+        self.constant = nn.Parameter(torch.zeros(members, 1, len(rows)))
+        with torch.no_grad():
+            self.constant[..., rows == columns] = math.log(math.e - 1)  # softplus^-1(1)
+        self.network = GaussianEnsemble(members, dof + len(self.angles), len(rows), hidden_size, num_layers,
+                                        activation, probabilistic=False, learn_logvar_bounds=False)
+        with torch.no_grad():
+            self.network.head.weight.zero_()
+
+    def forward(self, q: Tensor, members: Tensor | None = None) -> Tensor:
+        """q ``[B, N, dof]`` -> ``M(q) [B, N, dof, dof]``."""
+        constant = self.constant if members is None else self.constant[members]
+        entries = constant + self.network(position_features(q, self.angles, self.standardise), members)[0]
+        factor = entries.new_zeros(*entries.shape[:-1], self.dof, self.dof)
+        factor[..., self.rows, self.columns] = entries
+        factor = torch.tril(factor, -1) + torch.diag_embed(F.softplus(factor.diagonal(dim1=-2, dim2=-1)))
+        return factor @ factor.transpose(-1, -2)
+
+
 class InputMap(nn.Module):
     """Generalised forces of an action: ``B a`` with a learned constant ``B`` ``[members, act, dof]``,
     or, if ``state_dependent``, ``B(q) a`` with ``B(q)`` an MLP on ``position_features(q)``."""
@@ -221,16 +318,22 @@ class NewtonianVIN(nn.Module):
 
 
 class VerletVIN(nn.Module):
-    """The velocity-Verlet VIN on ``(q, q_dot)``, optionally forced (``act_dim > 0``) and damped."""
+    """The velocity-Verlet VIN on ``(q, q_dot)``, optionally forced (``act_dim > 0``) and damped;
+    ``mass="configuration"`` learns ``M(q)`` and steps by ``configuration_mass_step``."""
 
     def __init__(self, members: int, dof: int, h: float, act_dim: int = 0, angles: tuple[int, ...] = (),
                  damped: bool = False, state_dependent_input: bool = False, hidden_size: int = 64,
                  num_layers: int = 2, activation: str = "tanh",
-                 standardise: Callable[[Tensor], Tensor] | None = None):
+                 standardise: Callable[[Tensor], Tensor] | None = None, mass: str = "constant"):
         super().__init__()
+        if mass not in ("constant", "configuration"):
+            raise ValueError(f"mass must be constant or configuration, got {mass!r}")
         self.h = h
         self.potential = Potential(members, dof, angles, hidden_size, num_layers, activation, standardise)
-        self.inverse_mass = InverseMass(members, dof)
+        # A constant mass steps by velocity Verlet (explicit); M(q) by configuration_mass_step.
+        self.inverse_mass = InverseMass(members, dof) if mass == "constant" else None
+        self.mass = MassMatrix(members, dof, angles, hidden_size, num_layers, activation,
+                               standardise) if mass == "configuration" else None
         self.input_map = InputMap(members, dof, act_dim, angles, state_dependent_input, hidden_size, num_layers,
                                   activation, standardise) if act_dim else None
         # softplus(-3) = 0.05: a little damping to start, free to go to zero.
@@ -249,5 +352,10 @@ class VerletVIN(nn.Module):
         if self.input_map is not None and action is not None:
             def applied(position: Tensor) -> Tensor:
                 return self.input_map(position, action, members)
-        return verlet_step(q, v, self.h, lambda position: self.potential.gradient(position, members),
-                           self.inverse_mass(members), applied, self.damping(members))
+        def grad_potential(position: Tensor) -> Tensor:
+            return self.potential.gradient(position, members)
+
+        if self.mass is not None:
+            return configuration_mass_step(q, v, self.h, grad_potential, lambda position: self.mass(position, members),
+                                           applied, self.damping(members))
+        return verlet_step(q, v, self.h, grad_potential, self.inverse_mass(members), applied, self.damping(members))

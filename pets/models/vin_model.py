@@ -49,7 +49,7 @@ class VINNetwork(nn.Module):
         self.dynamics = VerletVIN(cfg.members, len(positions), h, act_dim, position_angles, damped=True,
                                   state_dependent_input=True, hidden_size=cfg.hidden_size,
                                   num_layers=cfg.num_layers, activation=cfg.activation,
-                                  standardise=self._standardise_positions)
+                                  standardise=self._standardise_positions, mass=cfg.vin_mass)
         # The log-variance head sees angles as sin and cos only: a raw angle is not periodic, and
         # where it is not wrapped (Pendulum-v1's) it would extrapolate as the pole turns over.
         self.head_columns = [i for i in range(obs_dim + act_dim) if i not in self.angle_columns]
@@ -88,10 +88,13 @@ class VINNetwork(nn.Module):
         return ensemble_loss(mean, logvar, target, self.min_logvar, self.max_logvar, logvar_bound_coef)
 
     def weight_parameters(self) -> list[nn.Parameter]:
-        """The MLPs' matmul weights (weight decay); mass, damping and constant input map are not decayed."""
+        """The MLPs' matmul weights (weight decay); a constant mass, the damping and the constant
+        input map are not decayed."""
         networks = [self.dynamics.potential.network, self.logvar_head]
         if self.dynamics.input_map is not None:
             networks.append(self.dynamics.input_map.network)
+        if self.dynamics.mass is not None:
+            networks.append(self.dynamics.mass.network)
         return [w for network in networks if network is not None for w in network.weight_parameters()]
 
 
