@@ -1,6 +1,7 @@
 """Variational integrator networks: the integrators' invariants on hand-made systems, the
 learned parts' structure, and the VIN model behind the seam."""
 
+import copy
 import math
 
 import numpy as np
@@ -312,13 +313,21 @@ def test_mass_matrix_is_symmetric_positive_definite_periodic_and_starts_at_ident
     torch.manual_seed(0)
     mass = MassMatrix(3, 2, angles=(1,), hidden_size=16).double()
     q = torch.randn(3, 7, 2, dtype=torch.float64)
-    torch.testing.assert_close(mass(q), torch.eye(2, dtype=torch.float64).expand(3, 7, 2, 2))
+    torch.testing.assert_close(mass(q), (1 + mass.floor) * torch.eye(2, dtype=torch.float64).expand(3, 7, 2, 2))
     with torch.no_grad():
         mass.network.head.weight.normal_(0.0, 1.0)
         mass.constant.normal_(0.0, 2.0)
     matrix = mass(q)
     torch.testing.assert_close(matrix, matrix.transpose(-1, -2))
-    assert (torch.linalg.eigvalsh(matrix) > 0).all()
+    assert (torch.linalg.eigvalsh(matrix) > mass.floor / 2).all()
+    # Where L L^T loses rank (a diagonal entry of L at softplus(-200)), the floor keeps M invertible.
+    collapsed = copy.deepcopy(mass)
+    with torch.no_grad():
+        collapsed.constant[..., -1] = -200.0
+        collapsed.network.head.weight[..., -1] = 0.0
+        collapsed.network.head.bias[..., -1] = 0.0
+    smallest = torch.linalg.eigvalsh(collapsed(q)).min()
+    assert collapsed.floor / 2 < smallest < 2 * collapsed.floor
     torch.testing.assert_close(mass(q + torch.tensor([0.0, 2 * math.pi], dtype=torch.float64)), matrix)
     assert not torch.allclose(mass(q + torch.tensor([0.0, 0.5], dtype=torch.float64)), matrix)
 

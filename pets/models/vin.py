@@ -97,8 +97,10 @@ def _times(matrix: Tensor, vector: Tensor) -> Tensor:
 
 
 def _solve(matrix: Tensor, vector: Tensor) -> Tensor:
-    """``matrix^-1 vector``, ``matrix [..., dof, dof]``, ``vector [..., dof]``."""
-    return torch.linalg.solve(matrix, vector.unsqueeze(-1)).squeeze(-1)
+    """``matrix^-1 vector``, ``matrix [..., dof, dof]``, ``vector [..., dof]``. A numerically
+    singular matrix (a learned mass far outside the data, in fp32) gives non-finite entries,
+    which the planners score as the worst return, instead of an error that ends the run."""
+    return torch.linalg.solve_ex(matrix, vector.unsqueeze(-1))[0].squeeze(-1)
 
 
 def kinetic_gradient(mass: MassFn, q: Tensor, w: Tensor) -> Tensor:
@@ -249,8 +251,11 @@ class InverseMass(nn.Module):
 class MassMatrix(nn.Module):
     """A configuration-dependent mass ``M(q) = L(q) L(q)^T`` per member: ``L`` lower triangular,
     a learned constant plus an MLP on ``position_features(q)``, with a softplus diagonal, so
-    symmetric positive definite for any parameters and periodic in every angle. The MLP's output
-    layer starts at zero, so ``M`` starts at the identity (as ``InverseMass`` does)."""
+    symmetric positive definite for any parameters and periodic in every angle, plus ``floor I``
+    (an MLP extrapolating far from the data drove ``L L^T`` singular in fp32 planning). The MLP's
+    output layer starts at zero, so ``M`` starts at ``(1 + floor) I``."""
+
+    floor = 1e-3
 
     def __init__(self, members: int, dof: int, angles: tuple[int, ...] = (), hidden_size: int = 64,
                  num_layers: int = 2, activation: str = "tanh",
@@ -275,7 +280,8 @@ class MassMatrix(nn.Module):
         factor = entries.new_zeros(*entries.shape[:-1], self.dof, self.dof)
         factor[..., self.rows, self.columns] = entries
         factor = torch.tril(factor, -1) + torch.diag_embed(F.softplus(factor.diagonal(dim1=-2, dim2=-1)))
-        return factor @ factor.transpose(-1, -2)
+        eye = torch.eye(self.dof, dtype=factor.dtype, device=factor.device)
+        return factor @ factor.transpose(-1, -2) + self.floor * eye
 
 
 class InputMap(nn.Module):
