@@ -304,8 +304,11 @@ def validate(cfg: Config) -> Config:
            f"must be one of {tuple(ACTIVATIONS)}, got {m.activation!r}")
     _check(not (m.type.startswith("VIN") and m.activation == "relu"), "model.activation",
            "a VIN's potential is differentiated in training: use a smooth activation (tanh, silu, ...), not relu")
-    _check(m.vin_mass in ("constant", "configuration"), "model.vin_mass",
-           f"must be constant or configuration, got {m.vin_mass!r}")
+    from pets.models.vin import MASSES
+
+    _check(m.vin_mass in MASSES, "model.vin_mass", f"must be one of {MASSES}, got {m.vin_mass!r}")
+    _check(m.vin_mass == "constant" or m.type.startswith("VIN"), "model.vin_mass",
+           f"applies to the VIN models (VIN_PE, VIN_P); model.type is {m.type!r}")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
            f"must be one of {tuple(PROPAGATIONS)}, got {p.propagation!r}")
     _check(p.optimizer in OPTIMIZERS, "planner.optimizer",

@@ -44,6 +44,8 @@ def test_config_is_frozen():
     (["planner.propagation=mm", "planner.particles=1"], "planner.particles"),
     (["model.type=X"], "model.type"),
     (["device=tpu"], "device"),
+    (["model.type=VIN_PE", "model.vin_mass=heavy"], "model.vin_mass"),
+    (["model.vin_mass=configuration"], "model.vin_mass"),  # the default model is an MLP ensemble
 ])
 def test_bad_values_name_the_key(overrides, key):
     with pytest.raises(ConfigError, match=f"'{key}'"):

@@ -265,6 +265,39 @@ def test_configuration_mass_step_solves_its_discrete_legendre_transforms():
     torch.testing.assert_close(d2 + 0.5 * H * (push - damping * v1), end, rtol=0, atol=1e-12)
 
 
+def test_configuration_mass_step_is_the_same_function_in_training_and_in_planning():
+    """With grad enabled (training; q also requiring grad, as in multi-step training) the step
+    must compute what it computes under no_grad (planning), and stay differentiable."""
+    push = torch.tensor([2.0, -0.5], dtype=torch.float64)
+    damping = torch.tensor([[0.4, 0.1]], dtype=torch.float64)
+
+    def step(q):
+        return configuration_mass_step(q, CART_V, 0.1, cart_pendulum_gradient, cart_pendulum_mass,
+                                       applied_force=lambda p: push.expand_as(p), damping=damping)
+
+    with torch.no_grad():
+        planned = step(CART_Q)
+    for q in (CART_Q, CART_Q.clone().requires_grad_(True)):
+        trained = step(q)
+        for left, right in zip(trained, planned):
+            torch.testing.assert_close(left.detach(), right, rtol=0, atol=1e-12)
+    (gradient,) = torch.autograd.grad(sum(t.sum() for t in trained), q)
+    assert torch.isfinite(gradient).all() and gradient.abs().sum() > 0
+    # The learned mass through the module, its MLP made non-trivial.
+    torch.manual_seed(0)
+    vin = VerletVIN(2, 2, 0.1, act_dim=1, angles=(1,), damped=True, mass="configuration", hidden_size=16).double()
+    with torch.no_grad():
+        vin.mass.network.head.weight.normal_(0.0, 0.5)
+    q, v, a = CART_Q.expand(2, -1, -1), CART_V.expand(2, -1, -1), torch.ones(2, 2, 1, dtype=torch.float64)
+    with torch.no_grad():
+        planned = vin(q, v, a)
+    trained = vin(q, v, a)
+    for left, right in zip(trained, planned):
+        torch.testing.assert_close(left.detach(), right, rtol=0, atol=1e-12)
+    trained[1].sum().backward()
+    assert vin.mass.network.head.weight.grad.abs().sum() > 0
+
+
 @torch.no_grad()  # as in planning: no graph grows over the 10k steps
 def test_configuration_mass_step_converges_at_second_order_and_keeps_the_energy():
     # Against RK4 of the equations of motion (which carry the centrifugal term): halving the
@@ -388,9 +421,10 @@ def test_vin_model_fits_a_damped_pendulum_and_plans_through_the_propagation(mass
     assert returns.shape == (50,) and torch.isfinite(returns).all()
 
 
-def test_vin_state_dict_is_plain_tensors_and_round_trips():
+@pytest.mark.parametrize("mass", ["constant", "configuration"])
+def test_vin_state_dict_is_plain_tensors_and_round_trips(mass):
     torch.manual_seed(0)
-    cfg = ModelConfig(type="VIN_P", hidden_size=8, num_layers=1, max_epochs=2)
+    cfg = ModelConfig(type="VIN_P", hidden_size=8, num_layers=1, max_epochs=2, vin_mass=mass)
     model = MODELS["VIN_P"](2, 1, cfg, PENDULUM_TASK, 0, PENDULUM_DT)
     model.fit(damped_pendulum_data(100, seed=2), np.random.default_rng(0))
     state = model.state_dict()

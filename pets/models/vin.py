@@ -50,6 +50,8 @@ from torch.nn import functional as F
 
 from pets.models.gaussian_mlp import GaussianEnsemble
 
+MASSES = ("constant", "configuration")
+"""The VIN's mass: a learned constant, or a learned function of the configuration ``M(q)``."""
 GradientFn = Callable[[Tensor], Tensor]
 """q ``[..., dof]`` -> a generalised force or potential gradient ``[..., dof]``."""
 MassFn = Callable[[Tensor], Tensor]
@@ -97,10 +99,12 @@ def _times(matrix: Tensor, vector: Tensor) -> Tensor:
 
 
 def _solve(matrix: Tensor, vector: Tensor) -> Tensor:
-    """``matrix^-1 vector``, ``matrix [..., dof, dof]``, ``vector [..., dof]``. A numerically
-    singular matrix (a learned mass far outside the data, in fp32) gives non-finite entries,
-    which the planners score as the worst return, instead of an error that ends the run."""
-    return torch.linalg.solve_ex(matrix, vector.unsqueeze(-1))[0].squeeze(-1)
+    """``matrix^-1 vector``, ``matrix [..., dof, dof]``, ``vector [..., dof]``. Where a matrix is
+    singular (a learned mass far outside the data, in fp32) the result is NaN, which the planners
+    score as the worst return, instead of an error that ends the run."""
+    solution, info = torch.linalg.solve_ex(matrix, vector.unsqueeze(-1))
+    solution = solution.squeeze(-1)
+    return torch.where((info > 0).unsqueeze(-1), torch.full_like(solution, math.nan), solution)
 
 
 def mass_with_kinetic_gradient(mass: MassFn, q: Tensor) -> tuple[Tensor, Callable[[Tensor], Tensor]]:
@@ -113,12 +117,13 @@ def mass_with_kinetic_gradient(mass: MassFn, q: Tensor) -> tuple[Tensor, Callabl
         matrix = mass(point)
 
     def kinetic_gradient(w: Tensor) -> Tensor:
-        with torch.enable_grad():
-            value = (w * _times(matrix, w)).sum()
-            gradient = None
-            if value.requires_grad:
-                (gradient,) = torch.autograd.grad(value, point, retain_graph=True, create_graph=train,
-                                                  allow_unused=True)
+        # A vector-Jacobian product of M with the cotangent w w^T: w enters as a constant, not
+        # traced (in training w itself depends on q through M, which d/dq (w^T M w) must not see).
+        gradient = None
+        if matrix.requires_grad:
+            with torch.enable_grad():
+                (gradient,) = torch.autograd.grad(matrix, point, grad_outputs=w.unsqueeze(-1) * w.unsqueeze(-2),
+                                                  retain_graph=True, create_graph=train, allow_unused=True)
         if gradient is None:  # a mass that does not depend on q
             return torch.zeros_like(q)
         return gradient if train else gradient.detach()
@@ -158,13 +163,13 @@ def configuration_mass_step(q: Tensor, v: Tensor, h: float, grad_potential: Grad
     mass_start, kinetic_start = mass_with_kinetic_gradient(mass, q)
     momentum = _times(mass_start, v) + 0.5 * h * start_force
     w = _solve(mass_start, momentum)
-    for _ in range(iterations):
+    for _ in range(iterations):  # a fixed, small count (2): no data-dependent Python loop
         mean_mass = 0.5 * (mass_start + mass(q + h * w))
         w = _solve(mean_mass, momentum + 0.25 * h * kinetic_start(w))
     q_next = q + h * w
     mass_next, kinetic_next = mass_with_kinetic_gradient(mass, q_next)
     end = _times(0.5 * (mass_start + mass_next), w) + 0.25 * h * kinetic_next(w) + 0.5 * h * conservative(q_next)
-    system = mass_next if damping is None else mass_next + 0.5 * h * torch.diag_embed(damping)  # [..., 1, dof, dof]
+    system = mass_next if damping is None else mass_next + 0.5 * h * torch.diag_embed(damping)  # D: [..., 1, dof, dof]
     return q_next, _solve(system, end)
 
 
@@ -351,8 +356,8 @@ class VerletVIN(nn.Module):
                  num_layers: int = 2, activation: str = "tanh",
                  standardise: Callable[[Tensor], Tensor] | None = None, mass: str = "constant"):
         super().__init__()
-        if mass not in ("constant", "configuration"):
-            raise ValueError(f"mass must be constant or configuration, got {mass!r}")
+        if mass not in MASSES:
+            raise ValueError(f"mass must be one of {MASSES}, got {mass!r}")
         self.h = h
         self.potential = Potential(members, dof, angles, hidden_size, num_layers, activation, standardise)
         # A constant mass steps by velocity Verlet (explicit); M(q) by configuration_mass_step.
