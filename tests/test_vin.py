@@ -11,17 +11,8 @@ import torch
 from pets.config import ModelConfig, load_config
 from pets.models import MODELS
 from pets.models.base import Transitions
-from pets.models.vin import (
-    InverseMass,
-    MassMatrix,
-    Potential,
-    VerletVIN,
-    configuration_mass_step,
-    newtonian_step,
-    rotate,
-    so2_verlet_step,
-    verlet_step,
-)
+from pets.models.integrators import configuration_mass_step, newtonian_step, rotate, so2_verlet_step, verlet_step
+from pets.models.vin import InverseMass, MassMatrix, Potential, VerletVIN
 from pets.planning.propagation import rollout_returns
 from pets.tasks import Task, UnsupportedTaskError
 
