@@ -5,7 +5,7 @@
 # configuration_mass_step). Otherwise configs/cartpole_vin.yaml, with longer fits (200 epochs,
 # patience 20): on the same 400 transitions this model's 20-step error was 12.2% against 12.9%
 # for the MLP ensemble and 17.8% for the constant-mass VIN fitted the same way, and 32.9% with
-# the 50-epoch fit (docs/results.md). A step costs about 3x the constant-mass VIN's.
+# the 50-epoch fit (docs/results.md). A step costs about 2.4x the constant-mass VIN's.
 task: cartpole_swingup
 seed: 0
 trials: 15
