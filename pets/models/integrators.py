@@ -148,11 +148,11 @@ def configuration_mass_step(q: Tensor, v: Tensor, h: float, grad_potential: Grad
     the velocity-quadratic (centrifugal, Coriolis) forces that a constant mass cannot express. With
     a constant ``M`` (``g = 0``) the step is ``verlet_step``'s.
     """
-    def conservative(position: Tensor) -> Tensor:
+    def force(position: Tensor) -> Tensor:  # -grad U + B a: every force but the damping
         total = -grad_potential(position)
         return total if applied_force is None else total + applied_force(position)
 
-    start_force = conservative(q) if damping is None else conservative(q) - damping * v
+    start_force = force(q) if damping is None else force(q) - damping * v
     mass_start, kinetic_start = mass_with_kinetic_gradient(mass, q)
     momentum = _times(mass_start, v) + 0.5 * h * start_force
     w = _solve(mass_start, momentum)
@@ -161,7 +161,7 @@ def configuration_mass_step(q: Tensor, v: Tensor, h: float, grad_potential: Grad
         w = _solve(mean_mass, momentum + 0.25 * h * kinetic_start(w))
     q_next = q + h * w
     mass_next, kinetic_next = mass_with_kinetic_gradient(mass, q_next)
-    end = _times(0.5 * (mass_start + mass_next), w) + 0.25 * h * kinetic_next(w) + 0.5 * h * conservative(q_next)
+    end = _times(0.5 * (mass_start + mass_next), w) + 0.25 * h * kinetic_next(w) + 0.5 * h * force(q_next)
     system = mass_next if damping is None else mass_next + 0.5 * h * torch.diag_embed(damping)  # D: [..., 1, dof, dof]
     return q_next, _solve(system, end)
 
