@@ -30,18 +30,12 @@ MASSES = ("constant", "configuration")
 def scalar_gradient(function: Callable[[Tensor], Tensor], x: Tensor) -> Tensor:
     """Gradient ``[..., d]`` of ``function(x).sum()`` at ``x [..., d]`` by autograd, also under
     ``no_grad`` (planning); itself differentiable (``create_graph``) only while grad is enabled,
-    so that a loss on it trains ``function``'s parameters. A function that does not depend on
-    ``x`` (a constant) has gradient zero."""
+    so that a loss on it trains ``function``'s parameters."""
     train = torch.is_grad_enabled()
     with torch.enable_grad():
         if not x.requires_grad:
             x = x.detach().requires_grad_(True)
-        value = function(x).sum()
-        if not value.requires_grad:
-            return torch.zeros_like(x)
-        (gradient,) = torch.autograd.grad(value, x, create_graph=train, allow_unused=True)
-    if gradient is None:
-        return torch.zeros_like(x)
+        (gradient,) = torch.autograd.grad(function(x).sum(), x, create_graph=train)
     return gradient if train else gradient.detach()
 
 
