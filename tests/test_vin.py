@@ -218,15 +218,23 @@ def cart_pendulum_rate(q, v):
     return v, torch.linalg.solve(cart_pendulum_mass(q), rhs.unsqueeze(-1)).squeeze(-1)
 
 
-def rk4(q, v, seconds, dt):
-    for _ in range(round(seconds / dt)):
-        k1 = cart_pendulum_rate(q, v)
-        k2 = cart_pendulum_rate(q + dt / 2 * k1[0], v + dt / 2 * k1[1])
-        k3 = cart_pendulum_rate(q + dt / 2 * k2[0], v + dt / 2 * k2[1])
-        k4 = cart_pendulum_rate(q + dt * k3[0], v + dt * k3[1])
-        q = q + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        v = v + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-    return q, v
+def rk4(rate, state, dt, steps):
+    """``steps`` classical Runge-Kutta steps of ``d state / dt = rate(state)`` (arrays or tensors)."""
+    for _ in range(steps):
+        k1 = rate(state)
+        k2 = rate(state + dt / 2 * k1)
+        k3 = rate(state + dt / 2 * k2)
+        k4 = rate(state + dt * k3)
+        state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return state
+
+
+def cart_pendulum_rk4(q, v, seconds, dt):
+    def rate(state):
+        return torch.cat(cart_pendulum_rate(state[..., :2], state[..., 2:]), -1)
+
+    end = rk4(rate, torch.cat([q, v], -1), dt, round(seconds / dt))
+    return end[..., :2], end[..., 2:]
 
 
 CART_Q = torch.tensor([[0.0, 2.0], [0.3, -0.5]], dtype=torch.float64)
@@ -293,7 +301,7 @@ def test_configuration_mass_step_is_the_same_function_in_training_and_in_plannin
 def test_configuration_mass_step_converges_at_second_order_and_keeps_the_energy():
     # Against RK4 of the equations of motion (which carry the centrifugal term): halving the
     # step quarters the error after 1 s.
-    truth = rk4(CART_Q, CART_V, 1.0, 1e-3)
+    truth = cart_pendulum_rk4(CART_Q, CART_V, 1.0, 1e-3)
     errors = []
     for h in (0.05, 0.025):
         q, v = CART_Q, CART_V
@@ -370,14 +378,7 @@ def damped_pendulum_data(n: int, seed: int) -> Transitions:
 
     obs = np.column_stack([rng.uniform(-math.pi, math.pi, n), rng.uniform(-3, 3, n)])
     action = rng.uniform(-1, 1, (n, 1))
-    state, dt = obs.copy(), PENDULUM_DT / 20
-    for _ in range(20):
-        k1 = rate(state, action)
-        k2 = rate(state + dt / 2 * k1, action)
-        k3 = rate(state + dt / 2 * k2, action)
-        k4 = rate(state + dt * k3, action)
-        state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return Transitions(obs, action, state)
+    return Transitions(obs, action, rk4(lambda state: rate(state, action), obs.copy(), PENDULUM_DT / 20, 20))
 
 
 def pendulum_reward(obs, action, next_obs):
