@@ -4,9 +4,10 @@
         --window 11 15 --out benchmarks/out/vin_vs_mlp
 
 Each ``OUT_*`` is a ``benchmarks/learning_curve.py`` output (its ``results.json``: one run per
-seed). Per label and seed: the mean return over ``--window``, the first trial whose return
-reaches ``--threshold``, the first trial the env counts as a success (where it reports
-``eval/success``), and the open-loop k-step return error of the run's final model
+seed) or a ``train.py`` run directory, or several of either joined by commas (seeds run side
+by side, or a run continued with ``--resume``). Per label and seed: the mean return over
+``--window``, the first trial whose return reaches ``--threshold``, the first trial the env
+counts as a success (where it reports ``eval/success``), and the open-loop k-step return error of the run's final model
 (``benchmarks/model_horizon_error.py``) on the same held-out episodes for every label: the
 last trial of each label's run of that seed (no model saw another run's trials, and its own
 last trial came after its last fit). The error is the members' average's mean absolute error
@@ -24,8 +25,23 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_runs(directory: Path, parser: argparse.ArgumentParser) -> list[dict]:
+    """The runs in ``directory``: a ``learning_curve.py`` output (its ``results.json``, one run per
+    seed) or a single ``train.py`` run directory (``trials.jsonl``, its seed from ``config.yaml``),
+    so that seeds run side by side, or a run continued with ``--resume``, compare as one label."""
+    if (directory / "results.json").is_file():
+        return json.loads((directory / "results.json").read_text())["runs"]
+    if (directory / "trials.jsonl").is_file() and (directory / "config.yaml").is_file():
+        seed = OmegaConf.load(directory / "config.yaml").seed
+        rows = [json.loads(line) for line in (directory / "trials.jsonl").read_text().splitlines()]
+        return [{"seed": int(seed), "run_dir": str(directory), "trials": rows}]
+    parser.error(f"{directory}: neither a learning_curve.py output (results.json) nor a train.py run "
+                 "directory (trials.jsonl and config.yaml)")
 
 
 def first_trial(rows: list[dict], test) -> int | None:
@@ -72,7 +88,8 @@ def plot(table: list[dict], out: Path, threshold: float | None) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--runs", nargs="+", required=True, help="LABEL=learning_curve output directory")
+    parser.add_argument("--runs", nargs="+", required=True,
+                        help="LABEL=DIR[,DIR...], each a learning_curve.py output or a train.py run directory")
     parser.add_argument("--threshold", type=float, default=None, help="a return to reach (first trial at or above)")
     parser.add_argument("--window", type=int, nargs=2, default=[11, 15])
     parser.add_argument("--horizons", type=int, nargs="+", default=[1, 10, 20, 30])
@@ -81,10 +98,16 @@ def main() -> None:
     args = parser.parse_args()
     labelled = {}
     for item in args.runs:
-        label, _, directory = item.partition("=")
-        if not directory:
-            parser.error(f"--runs {item!r}: expected LABEL=DIRECTORY")
-        labelled[label] = {r["seed"]: r for r in json.loads((Path(directory) / "results.json").read_text())["runs"]}
+        label, _, directories = item.partition("=")
+        if not directories:
+            parser.error(f"--runs {item!r}: expected LABEL=DIRECTORY[,DIRECTORY...]")
+        runs = {}
+        for directory in map(Path, directories.split(",")):
+            for run in load_runs(directory, parser):
+                if run["seed"] in runs:
+                    parser.error(f"--runs {item!r}: seed {run['seed']} appears twice")
+                runs[run["seed"]] = run
+        labelled[label] = runs
     seeds = sorted(set.intersection(*(set(runs) for runs in labelled.values())))
     table = []
     for seed in seeds:

@@ -11,7 +11,9 @@ task's own reward function on the simulated observations. The gap between this a
 run with the same planner is what the learned model costs; the gap between planner sizes
 here is what the planner alone can buy. Works for tasks whose observation is
 ``qpos ++ qvel`` (half-cheetah with its root x kept); checked at start. Episodes start from
-env seed 20000, 20001, ...; writes ``OUT/oracle_planner.json`` as it goes.
+env seed 20000, 20001, ...; where the env judges success (``info["is_success"]`` at the
+episode's end) the rate over episodes is reported too. Writes ``OUT/oracle_planner.json`` as
+it goes.
 """
 
 from __future__ import annotations
@@ -95,14 +97,18 @@ def main() -> None:
         rows.append({"variant": variant, "returns": [r["eval/return"] for r in results],
                      "return_mean": float(np.mean([r["eval/return"] for r in results])),
                      "plan_ms_per_step": float(np.mean([r["time/plan_ms_per_step"] for r in results]))})
-        print(f"{variant:<50} return {rows[-1]['return_mean']:8.1f}   plan {rows[-1]['plan_ms_per_step']:7.1f} ms/step",
-              flush=True)
+        if all("eval/success" in r for r in results):  # tasks that judge success (goal, swing-up)
+            rows[-1]["successes"] = [r["eval/success"] for r in results]
+            rows[-1]["success_rate"] = float(np.mean(rows[-1]["successes"]))
+        print(f"{variant:<50} return {rows[-1]['return_mean']:8.1f}   plan {rows[-1]['plan_ms_per_step']:7.1f} ms/step"
+              + (f"   success {rows[-1]['success_rate']:.2f}" if "success_rate" in rows[-1] else ""), flush=True)
         (args.out / "oracle_planner.json").write_text(json.dumps(
             {"config": str(args.config), "steps": args.steps, "episodes": args.episodes, "rows": rows}, indent=1))
 
-    print(f"\n{'variant (simulator as the model)':<50} {'return':>8} {'ms/step':>8}")
+    print(f"\n{'variant (simulator as the model)':<50} {'return':>8} {'ms/step':>8} {'success':>8}")
     for row in rows:
-        print(f"{row['variant']:<50} {row['return_mean']:>8.1f} {row['plan_ms_per_step']:>8.1f}")
+        success = f"{row['success_rate']:.2f}" if "success_rate" in row else "n/a"
+        print(f"{row['variant']:<50} {row['return_mean']:>8.1f} {row['plan_ms_per_step']:>8.1f} {success:>8}")
 
 
 if __name__ == "__main__":

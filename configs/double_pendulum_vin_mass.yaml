@@ -1,0 +1,35 @@
+# PETS on the PILCO reference double pendulum with an ensemble of variational integrator
+# networks whose mass is learned as a function of the configuration, M(q)
+# (model.vin_mass=configuration): the double pendulum's true mass matrix couples the links through
+# cos(theta2). Otherwise configs/double_pendulum_vin.yaml, with the longer fits of
+# configs/cartpole_vin_mass.yaml (200 epochs, patience 20).
+task: double_pendulum
+seed: 0
+trials: 15
+random_trials: 1
+video_every: 0
+model:
+  type: VIN_PE
+  vin_mass: configuration
+  ensemble_size: 5
+  hidden_size: 64
+  num_layers: 2
+  lr: 0.001
+  weight_decay: 0.00005
+  batch_size: 32
+  max_epochs: 200
+  patience: 20
+planner:
+  optimizer: icem
+  icem:
+    noise_beta: 2.0
+    population_decay: 1.25
+    keep_elites: 0.3
+    execute_best: true
+  horizon: 15
+  population: 60
+  elites: 6
+  iterations: 4
+  momentum: 0.1
+  propagation: ts_inf
+  particles: 5
