@@ -6,6 +6,9 @@
 # patience 20): on the same 400 transitions this model's 20-step error was 12.2% against 12.9%
 # for the MLP ensemble and 17.8% for the constant-mass VIN fitted the same way, and 32.9% with
 # the 50-epoch fit (docs/results.md). A step costs about 2.4x the constant-mass VIN's.
+# PETS with it, 3 seeds: the issue-2 bar (150) first reached at trials 3, 2, 2 against 3, 4, 3
+# for configs/cartpole.yaml, 183.7 over trials 11-15 against 181.4, 20-step open-loop error 0.2%
+# against 1.8%; planning about 10x the MLP's time per step (docs/results.md).
 task: cartpole_swingup
 seed: 0
 trials: 15
