@@ -83,6 +83,9 @@ class ModelConfig:
     """VIN models: a learned constant mass (velocity Verlet, explicit), or ``configuration``: a
     learned ``M(q)`` (an MLP), whose variational step carries the velocity-quadratic forces
     (centrifugal, Coriolis) and solves a small fixed point per step."""
+    vin_substeps: int = 1
+    """VIN models: integrator steps per control period (each of ``dt / vin_substeps``, the action
+    held), for systems too fast for one step of the control period; costs that many times the step."""
     normalize_targets: bool = False
     """Standardise the regression targets (deltas, learned reward) per dimension, so that every
     output weighs alike in the loss and in elite selection; folded back out for planning."""
@@ -308,6 +311,9 @@ def validate(cfg: Config) -> Config:
 
     _check(m.vin_mass in MASSES, "model.vin_mass", f"must be one of {MASSES}, got {m.vin_mass!r}")
     _check(m.vin_mass == "constant" or m.type.startswith("VIN"), "model.vin_mass",
+           f"applies to the VIN models (VIN_PE, VIN_P); model.type is {m.type!r}")
+    _check(m.vin_substeps >= 1, "model.vin_substeps", f"must be at least 1, got {m.vin_substeps}")
+    _check(m.vin_substeps == 1 or m.type.startswith("VIN"), "model.vin_substeps",
            f"applies to the VIN models (VIN_PE, VIN_P); model.type is {m.type!r}")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
            f"must be one of {tuple(PROPAGATIONS)}, got {p.propagation!r}")

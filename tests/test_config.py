@@ -46,6 +46,8 @@ def test_config_is_frozen():
     (["device=tpu"], "device"),
     (["model.type=VIN_PE", "model.vin_mass=heavy"], "model.vin_mass"),
     (["model.vin_mass=configuration"], "model.vin_mass"),  # the default model is an MLP ensemble
+    (["model.type=VIN_PE", "model.vin_substeps=0"], "model.vin_substeps"),
+    (["model.vin_substeps=4"], "model.vin_substeps"),
 ])
 def test_bad_values_name_the_key(overrides, key):
     with pytest.raises(ConfigError, match=f"'{key}'"):

@@ -328,6 +328,38 @@ def test_configuration_mass_step_converges_at_second_order_and_keeps_the_energy(
     assert error[-1000:].max() < 1.5 * error[:1000].max()
 
 
+@pytest.mark.parametrize("mass", ["constant", "configuration"])
+@torch.no_grad()
+def test_substeps_divide_the_control_period_and_converge(mass):
+    torch.manual_seed(0)
+
+    def vin(h: float, substeps: int) -> VerletVIN:
+        return VerletVIN(2, 2, h, act_dim=1, angles=(1,), damped=True, mass=mass, hidden_size=16,
+                         substeps=substeps).double()
+
+    coarse = vin(0.1, 5)
+    for parameter in coarse.parameters():  # away from the initial identity mass and zero heads
+        parameter.add_(0.3 * torch.randn_like(parameter))
+    q, v = CART_Q.expand(2, -1, -1), CART_V.expand(2, -1, -1)
+    a = torch.tensor([1.0, -0.5], dtype=torch.float64).view(1, 2, 1).expand(2, -1, -1)
+    fine = vin(0.02, 1)
+    fine.load_state_dict(coarse.state_dict())
+    state = (q, v)
+    for _ in range(5):  # five steps of 0.02 s by hand
+        state = fine(*state, a)
+    for left, right in zip(coarse(q, v, a), state):
+        torch.testing.assert_close(left, right, rtol=0, atol=1e-12)
+    reference = vin(0.1, 200)
+    reference.load_state_dict(coarse.state_dict())
+    one = vin(0.1, 1)
+    one.load_state_dict(coarse.state_dict())
+    exact = torch.cat(reference(q, v, a), -1)
+    error_one = (torch.cat(one(q, v, a), -1) - exact).abs().max()
+    error_five = (torch.cat(coarse(q, v, a), -1) - exact).abs().max()
+    assert error_one > 1e-3  # the one-step prediction is measurably off at h = 0.1
+    assert error_five < error_one / 10  # second order: about 25x smaller for 5x smaller steps
+
+
 def test_configuration_mass_step_with_a_constant_mass_is_the_verlet_step():
     mass = torch.tensor([[2.0, 0.5], [0.5, 1.0]], dtype=torch.float64)
     push = torch.tensor([1.0, -2.0], dtype=torch.float64)

@@ -172,16 +172,20 @@ class NewtonianVIN(nn.Module):
 
 class VerletVIN(nn.Module):
     """The velocity-Verlet VIN on ``(q, q_dot)``, optionally forced (``act_dim > 0``) and damped;
-    ``mass="configuration"`` learns ``M(q)`` and steps by ``configuration_mass_step``."""
+    ``mass="configuration"`` learns ``M(q)`` and steps by ``configuration_mass_step``. One call
+    advances ``h`` seconds in ``substeps`` integrator steps of ``h / substeps``, the action held."""
 
     def __init__(self, members: int, dof: int, h: float, act_dim: int = 0, angles: tuple[int, ...] = (),
                  damped: bool = False, state_dependent_input: bool = False, hidden_size: int = 64,
                  num_layers: int = 2, activation: str = "tanh",
-                 standardise: Callable[[Tensor], Tensor] | None = None, mass: str = "constant"):
+                 standardise: Callable[[Tensor], Tensor] | None = None, mass: str = "constant",
+                 substeps: int = 1):
         super().__init__()
         if mass not in MASSES:
             raise ValueError(f"mass must be one of {MASSES}, got {mass!r}")
-        self.h = h
+        if substeps < 1:
+            raise ValueError(f"substeps must be at least 1, got {substeps}")
+        self.h, self.substeps = h, substeps
         self.potential = Potential(members, dof, angles, hidden_size, num_layers, activation, standardise)
         # A constant mass steps by velocity Verlet (explicit); M(q) by configuration_mass_step.
         self.inverse_mass = InverseMass(members, dof) if mass == "constant" else None
@@ -208,7 +212,12 @@ class VerletVIN(nn.Module):
         def grad_potential(position: Tensor) -> Tensor:
             return self.potential.gradient(position, members)
 
-        if self.mass is not None:
-            return configuration_mass_step(q, v, self.h, grad_potential, lambda position: self.mass(position, members),
-                                           applied, self.damping(members))
-        return verlet_step(q, v, self.h, grad_potential, self.inverse_mass(members), applied, self.damping(members))
+        h, damping = self.h / self.substeps, self.damping(members)
+        inverse_mass = None if self.mass is not None else self.inverse_mass(members)
+        for _ in range(self.substeps):  # a fixed count from the config, like time in a rollout
+            if self.mass is not None:
+                q, v = configuration_mass_step(q, v, h, grad_potential, lambda position: self.mass(position, members),
+                                               applied, damping)
+            else:
+                q, v = verlet_step(q, v, h, grad_potential, inverse_mass, applied, damping)
+        return q, v
