@@ -11,8 +11,11 @@ model), so that two models can be scored on the same held-out episodes. From eve
 own (mean predictions, no sampling), and the predicted return of the next k steps (the task's
 reward function on the predicted states) is compared with the true one. Reported per k:
 the mean true k-step return, the members' mean absolute error, the error of the members'
-average, and the correlation over start states of predicted with true k-step returns, in the
-planning precision (bf16 or fp32) and in fp32. Writes ``OUT/model_horizon_error.json``.
+average, the correlation over start states of predicted with true k-step returns, and how many
+member rollouts went infinite or NaN (which make the errors NaN), in the planning precision
+(bf16 or fp32) and in fp32. ``key=value`` overrides score the same fitted model another way
+(``model.vin_substeps=10``: a VIN integrated in finer steps than it was fitted with).
+Writes ``OUT/model_horizon_error.json``.
 """
 
 from __future__ import annotations
@@ -61,10 +64,13 @@ def main() -> None:
     parser.add_argument("--episodes-of", type=Path, nargs="+", default=None,
                         help="score on the last trial of each of these runs (default: the run's own)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "model_horizon_error")
+    parser.add_argument("overrides", nargs="*",
+                        help="key=value on the run's config that keep the model's parameters, to score the "
+                             "same fitted model another way (e.g. model.vin_substeps=10)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
 
-    cfg = load_config(args.run / "config.yaml", ["video_every=0", "progress=false"])
+    cfg = load_config(args.run / "config.yaml", ["video_every=0", "progress=false", *args.overrides])
     task = get_task(cfg.task)
     if task.reward_fn is None or task.termination_fn is not None:
         parser.error(f"task {cfg.task!r}: this check needs a reward function and no termination")
@@ -112,16 +118,19 @@ def main() -> None:
             rows.append({"precision": precision, "k": k, "true_return_mean": truth.mean().item(),
                          "member_abs_error": (guess - truth).abs().mean().item(),
                          "average_abs_error": (average - truth).abs().mean().item(),
-                         "correlation": float(np.corrcoef(average.numpy(), truth.numpy())[0, 1])})
+                         "correlation": float(np.corrcoef(average.numpy(), truth.numpy())[0, 1]),
+                         # a member whose rollout went infinite or NaN makes the errors NaN: say how often
+                         "diverged_member_rollouts": int((~torch.isfinite(guess)).sum())})
 
     print(f"checkpoint {path.name} of {args.run}: the last trial ({'/'.join(map(str, lengths))} steps) of "
           f"{len(sources)} run(s), "
           f"{len(start_obs)} starts\n")
     print(f"{'precision':<10} {'k':>3} {'true k-step return':>19} {'member |err|':>13} {'average |err|':>14} "
-          f"{'corr':>6}")
+          f"{'corr':>6} {'diverged':>9}")
     for row in rows:
         print(f"{row['precision']:<10} {row['k']:>3} {row['true_return_mean']:>19.2f} {row['member_abs_error']:>13.2f} "
-              f"{row['average_abs_error']:>14.2f} {row['correlation']:>6.3f}")
+              f"{row['average_abs_error']:>14.2f} {row['correlation']:>6.3f} "
+              f"{row['diverged_member_rollouts']:>4}/{network.members * len(start_obs)}")
     (args.out / "model_horizon_error.json").write_text(json.dumps(
         {"run": str(args.run), "checkpoint": path.name, "episodes_of": [str(s) for s in sources],
          "episode_steps_per_run": lengths, "starts": len(start_obs),
