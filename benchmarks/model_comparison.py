@@ -30,18 +30,47 @@ from omegaconf import OmegaConf
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _trials(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
 def load_runs(directory: Path, parser: argparse.ArgumentParser) -> list[dict]:
     """The runs in ``directory``: a ``learning_curve.py`` output (its ``results.json``, one run per
     seed) or a single ``train.py`` run directory (``trials.jsonl``, its seed from ``config.yaml``),
-    so that seeds run side by side, or a run continued with ``--resume``, compare as one label."""
+    so that seeds run side by side, or a run continued with ``--resume``, compare as one label.
+    A run's trials are read from its directory's ``trials.jsonl`` where it is there (a run resumed
+    after ``results.json`` was written has more), else from ``results.json``."""
     if (directory / "results.json").is_file():
-        return json.loads((directory / "results.json").read_text())["runs"]
+        runs = json.loads((directory / "results.json").read_text()).get("runs")
+        if not isinstance(runs, list) or not all(isinstance(run, dict) and {"seed", "run_dir", "trials"} <= set(run)
+                                                 for run in runs):
+            parser.error(f"{directory / 'results.json'}: not a learning_curve.py output (runs with seed, "
+                         "run_dir and trials)")
+        loaded = []
+        for run in runs:
+            run_dir = Path(run["run_dir"]).resolve()
+            trials = _trials(run_dir / "trials.jsonl") if (run_dir / "trials.jsonl").is_file() else run["trials"]
+            loaded.append({**run, "run_dir": str(run_dir), "trials": trials})
+        return loaded
     if (directory / "trials.jsonl").is_file() and (directory / "config.yaml").is_file():
         seed = OmegaConf.load(directory / "config.yaml").seed
-        rows = [json.loads(line) for line in (directory / "trials.jsonl").read_text().splitlines()]
-        return [{"seed": int(seed), "run_dir": str(directory), "trials": rows}]
+        return [{"seed": int(seed), "run_dir": str(directory.resolve()), "trials": _trials(directory / "trials.jsonl")}]
     parser.error(f"{directory}: neither a learning_curve.py output (results.json) nor a train.py run "
                  "directory (trials.jsonl and config.yaml)")
+
+
+def load_label(item: str, parser: argparse.ArgumentParser) -> tuple[str, dict[int, dict]]:
+    """``LABEL=DIR[,DIR...]`` -> the label and its runs by seed (a seed twice is an error)."""
+    label, _, directories = item.partition("=")
+    if not label or not directories:
+        parser.error(f"--runs {item!r}: expected LABEL=DIRECTORY[,DIRECTORY...]")
+    runs = {}
+    for directory in map(Path, directories.split(",")):
+        for run in load_runs(directory, parser):
+            if run["seed"] in runs:
+                parser.error(f"--runs {item!r}: seed {run['seed']} appears twice")
+            runs[run["seed"]] = run
+    return label, runs
 
 
 def first_trial(rows: list[dict], test) -> int | None:
@@ -98,17 +127,16 @@ def main() -> None:
     args = parser.parse_args()
     labelled = {}
     for item in args.runs:
-        label, _, directories = item.partition("=")
-        if not directories:
-            parser.error(f"--runs {item!r}: expected LABEL=DIRECTORY[,DIRECTORY...]")
-        runs = {}
-        for directory in map(Path, directories.split(",")):
-            for run in load_runs(directory, parser):
-                if run["seed"] in runs:
-                    parser.error(f"--runs {item!r}: seed {run['seed']} appears twice")
-                runs[run["seed"]] = run
+        label, runs = load_label(item, parser)
+        if label in labelled:
+            parser.error(f"--runs: label {label!r} appears twice")
         labelled[label] = runs
     seeds = sorted(set.intersection(*(set(runs) for runs in labelled.values())))
+    for label, runs in labelled.items():
+        if set(runs) - set(seeds):
+            print(f"{label}: seeds {sorted(set(runs) - set(seeds))} left out (not run for every label)")
+    if not seeds:
+        parser.error("no seed was run for every label")
     table = []
     for seed in seeds:
         episodes = [labelled[label][seed]["run_dir"] for label in labelled]

@@ -97,7 +97,7 @@ def main() -> None:
         rows.append({"variant": variant, "returns": [r["eval/return"] for r in results],
                      "return_mean": float(np.mean([r["eval/return"] for r in results])),
                      "plan_ms_per_step": float(np.mean([r["time/plan_ms_per_step"] for r in results]))})
-        if all("eval/success" in r for r in results):  # tasks that judge success (goal, swing-up)
+        if all("eval/success" in r for r in results):  # tasks that judge success (goal tasks, the PILCO swing-ups)
             rows[-1]["successes"] = [r["eval/success"] for r in results]
             rows[-1]["success_rate"] = float(np.mean(rows[-1]["successes"]))
         print(f"{variant:<50} return {rows[-1]['return_mean']:8.1f}   plan {rows[-1]['plan_ms_per_step']:7.1f} ms/step"
