@@ -4,7 +4,7 @@
 # cos(theta2). Otherwise configs/double_pendulum_vin.yaml, with the longer fits of
 # configs/cartpole_vin_mass.yaml (200 epochs, patience 20).
 # A known limit: at this task's 0.1 s control period and its speeds (up to ~70 rad/s) the
-# step's implicit equation stops contracting, and open-loop rollouts of 10-20 steps diverge for
+# step's implicit equation stops contracting, and open-loop rollouts of 5-20 steps diverge for
 # some members (docs/results.md); the planner scores those candidates -inf.
 task: double_pendulum
 seed: 0
