@@ -5,7 +5,9 @@
 # configs/cartpole_vin_mass.yaml (200 epochs, patience 20).
 # A known limit: at this task's 0.1 s control period and its speeds (up to ~70 rad/s) the
 # step's implicit equation stops contracting, and open-loop rollouts of 5-20 steps diverge for
-# some members (docs/results.md); the planner scores those candidates -inf.
+# some members (docs/results.md); the planner scores those candidates -inf. With
+# model.vin_substeps=4 it swung the pendulum up on seeds 0 and 1 (first success at trials 13 and
+# 11, the only model here that did) and seed 2's fit stopped with a NaN loss: not yet the default.
 task: double_pendulum
 seed: 0
 trials: 15
