@@ -74,19 +74,23 @@ def simulate(system: System, steps: int) -> np.ndarray:
     return np.concatenate(out)
 
 
-def true_step(system: System, states: np.ndarray, substeps: int = 100) -> np.ndarray:
-    """The exact one-step map (RK4 substeps) applied to each state ``[N, 2]``."""
-    def rate(state):
-        return np.stack([state[:, 1], -system.gradient(state[:, 0])], axis=1)
-
-    state, dt = states.copy(), H / substeps
-    for _ in range(substeps):
+def rk4(rate: Callable, state, dt: float, steps: int):
+    """``steps`` classical Runge-Kutta steps of ``d state / dt = rate(state)`` (arrays or tensors)."""
+    for _ in range(steps):
         k1 = rate(state)
         k2 = rate(state + dt / 2 * k1)
         k3 = rate(state + dt / 2 * k2)
         k4 = rate(state + dt * k3)
         state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     return state
+
+
+def true_step(system: System, states: np.ndarray, substeps: int = 100) -> np.ndarray:
+    """The exact one-step map (RK4 substeps) applied to each state ``[N, 2]``."""
+    def rate(state):
+        return np.stack([state[:, 1], -system.gradient(state[:, 0])], axis=1)
+
+    return rk4(rate, states, H / substeps, substeps)
 
 
 def mlp(members: int, in_dim: int, out_dim: int, hidden: int) -> GaussianEnsemble:

@@ -3,6 +3,8 @@ learned parts' structure, and the VIN model behind the seam."""
 
 import copy
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +17,9 @@ from pets.models.integrators import configuration_mass_step, newtonian_step, rot
 from pets.models.vin import InverseMass, MassMatrix, Potential, VerletVIN
 from pets.planning.propagation import rollout_returns
 from pets.tasks import Task, UnsupportedTaskError
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from forecast import rk4  # noqa: E402  (the benchmark's reference integrator, arrays or tensors)
 
 H, OMEGA = 0.1, 2.0  # step (s) and natural frequency (rad/s) of the hand-made systems
 STEPS = 10_000
@@ -216,17 +221,6 @@ def cart_pendulum_rate(q, v):
     s = torch.sin(q[..., 1])
     rhs = torch.stack([MP * ELL * s * v[..., 1] ** 2, -MP * G * ELL * s], -1)
     return v, torch.linalg.solve(cart_pendulum_mass(q), rhs.unsqueeze(-1)).squeeze(-1)
-
-
-def rk4(rate, state, dt, steps):
-    """``steps`` classical Runge-Kutta steps of ``d state / dt = rate(state)`` (arrays or tensors)."""
-    for _ in range(steps):
-        k1 = rate(state)
-        k2 = rate(state + dt / 2 * k1)
-        k3 = rate(state + dt / 2 * k2)
-        k4 = rate(state + dt * k3)
-        state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return state
 
 
 def cart_pendulum_rk4(q, v, seconds, dt):
