@@ -57,6 +57,14 @@ def apply_symmetric(matrix: Tensor, force: Tensor) -> Tensor:
     return force @ matrix
 
 
+def conservative_and_applied(grad_potential: GradientFn, applied_force: GradientFn | None) -> GradientFn:
+    """``q -> -grad U(q) + B(q) a``: every force of a step but the damping."""
+    def force(position: Tensor) -> Tensor:
+        total = -grad_potential(position)
+        return total if applied_force is None else total + applied_force(position)
+    return force
+
+
 def newtonian_step(q: Tensor, q_prev: Tensor, grad_potential_q: Tensor, inverse_mass: Tensor, h: float) -> Tensor:
     """``q_{k+1} = 2 q_k - q_{k-1} - h^2 M^-1 grad U(q_k)``; all ``[..., N, dof]``, ``M^-1 [..., dof, dof]``."""
     return 2 * q - q_prev - h**2 * apply_symmetric(inverse_mass, grad_potential_q)
@@ -70,10 +78,7 @@ def verlet_step(q: Tensor, v: Tensor, h: float, grad_potential: GradientFn, inve
     positive definite; ``applied_force(q)`` the generalised force of the held action
     (``B(q) a``); ``damping [..., 1, dof]`` the non-negative diagonal of ``D``.
     """
-    def force(position: Tensor) -> Tensor:
-        total = -grad_potential(position)
-        return total if applied_force is None else total + applied_force(position)
-
+    force = conservative_and_applied(grad_potential, applied_force)
     start = force(q) if damping is None else force(q) - damping * v
     v_half = v + 0.5 * h * apply_symmetric(inverse_mass, start)
     q_next = q + h * v_half
@@ -148,10 +153,7 @@ def configuration_mass_step(q: Tensor, v: Tensor, h: float, grad_potential: Grad
     the velocity-quadratic (centrifugal, Coriolis) forces that a constant mass cannot express. With
     a constant ``M`` (``g = 0``) the step is ``verlet_step``'s.
     """
-    def force(position: Tensor) -> Tensor:  # -grad U + B a: every force but the damping
-        total = -grad_potential(position)
-        return total if applied_force is None else total + applied_force(position)
-
+    force = conservative_and_applied(grad_potential, applied_force)
     start_force = force(q) if damping is None else force(q) - damping * v
     mass_start, kinetic_start = mass_with_kinetic_gradient(mass, q)
     momentum = _times(mass_start, v) + 0.5 * h * start_force
