@@ -25,13 +25,11 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
-
-def _trials(path: Path) -> list[dict]:
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+from pets.plot import load_run  # noqa: E402
 
 
 def load_runs(directory: Path, parser: argparse.ArgumentParser) -> list[dict]:
@@ -49,12 +47,12 @@ def load_runs(directory: Path, parser: argparse.ArgumentParser) -> list[dict]:
         loaded = []
         for run in runs:
             run_dir = Path(run["run_dir"]).resolve()
-            trials = _trials(run_dir / "trials.jsonl") if (run_dir / "trials.jsonl").is_file() else run["trials"]
+            trials = load_run(run_dir)[1] if (run_dir / "trials.jsonl").is_file() else run["trials"]
             loaded.append({**run, "run_dir": str(run_dir), "trials": trials})
         return loaded
     if (directory / "trials.jsonl").is_file() and (directory / "config.yaml").is_file():
-        seed = OmegaConf.load(directory / "config.yaml").seed
-        return [{"seed": int(seed), "run_dir": str(directory.resolve()), "trials": _trials(directory / "trials.jsonl")}]
+        config, trials = load_run(directory)
+        return [{"seed": int(config["seed"]), "run_dir": str(directory.resolve()), "trials": trials}]
     parser.error(f"{directory}: neither a learning_curve.py output (results.json) nor a train.py run "
                  "directory (trials.jsonl and config.yaml)")
 
