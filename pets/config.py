@@ -86,6 +86,13 @@ class ModelConfig:
     vin_substeps: int = 1
     """VIN models: integrator steps per control period (each of ``dt / vin_substeps``, the action
     held), for systems too fast for one step of the control period; costs that many times the step."""
+    vin_max_step: float | None = None
+    """VIN models: adaptive steps, none moving a position by more than this (rad or m) at the
+    step's starting velocity, each at most ``dt / vin_substeps`` and at least
+    ``dt / vin_max_substeps`` long; fast states get more steps, slow ones keep vin_substeps.
+    None: fixed steps."""
+    vin_max_substeps: int = 32
+    """VIN models with vin_max_step: the most steps one control period may take."""
     normalize_targets: bool = False
     """Standardise the regression targets (deltas, learned reward) per dimension, so that every
     output weighs alike in the loss and in elite selection; folded back out for planning."""
@@ -315,6 +322,12 @@ def validate(cfg: Config) -> Config:
     _check(m.vin_substeps >= 1, "model.vin_substeps", f"must be at least 1, got {m.vin_substeps}")
     _check(m.vin_substeps == 1 or m.type.startswith("VIN"), "model.vin_substeps",
            f"applies to the VIN models (VIN_PE, VIN_P); model.type is {m.type!r}")
+    _check(m.vin_max_step is None or m.vin_max_step > 0, "model.vin_max_step",
+           f"must be positive, or null for fixed steps; got {m.vin_max_step}")
+    _check(m.vin_max_step is None or m.type.startswith("VIN"), "model.vin_max_step",
+           f"applies to the VIN models (VIN_PE, VIN_P); model.type is {m.type!r}")
+    _check(m.vin_max_step is None or m.vin_max_substeps >= m.vin_substeps, "model.vin_max_substeps",
+           f"must be at least model.vin_substeps ({m.vin_substeps}), got {m.vin_max_substeps}")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",
            f"must be one of {tuple(PROPAGATIONS)}, got {p.propagation!r}")
     _check(p.optimizer in OPTIMIZERS, "planner.optimizer",

@@ -48,6 +48,10 @@ def test_config_is_frozen():
     (["model.vin_mass=configuration"], "model.vin_mass"),  # the default model is an MLP ensemble
     (["model.type=VIN_PE", "model.vin_substeps=0"], "model.vin_substeps"),
     (["model.vin_substeps=4"], "model.vin_substeps"),
+    (["model.type=VIN_PE", "model.vin_max_step=0"], "model.vin_max_step"),
+    (["model.vin_max_step=0.2"], "model.vin_max_step"),
+    (["model.type=VIN_PE", "model.vin_max_step=0.2", "model.vin_substeps=8", "model.vin_max_substeps=4"],
+     "model.vin_max_substeps"),
 ])
 def test_bad_values_name_the_key(overrides, key):
     with pytest.raises(ConfigError, match=f"'{key}'"):

@@ -354,6 +354,63 @@ def test_substeps_divide_the_control_period_and_converge(mass):
     assert error_five < error_one / 10  # second order: about 25x smaller for 5x smaller steps
 
 
+@pytest.mark.parametrize("mass", ["constant", "configuration"])
+def test_adaptive_steps_refine_fast_states_only(mass):
+    torch.manual_seed(0)
+
+    def vin(**kwargs) -> VerletVIN:
+        return VerletVIN(2, 2, 0.1, act_dim=1, angles=(1,), damped=True, mass=mass, hidden_size=16,
+                         **kwargs).double()
+
+    fixed = vin(substeps=2)
+    with torch.no_grad():
+        for parameter in fixed.parameters():
+            parameter.add_(0.3 * torch.randn_like(parameter))
+    adaptive, reference, huge = vin(substeps=2, max_step=0.05, max_substeps=64), vin(substeps=1000), \
+        vin(substeps=2, max_step=1e9)
+    for model in (adaptive, reference, huge):
+        model.load_state_dict(fixed.state_dict())
+    # Two slow states (|v| h / 2 below max_step: two steps, as fixed) and a fast one (|v| = 40).
+    q = torch.tensor([[0.0, 2.0], [0.3, -0.5], [0.1, 1.0]], dtype=torch.float64).expand(2, -1, -1)
+    v = torch.tensor([[0.5, 0.2], [-0.3, 0.4], [5.0, 40.0]], dtype=torch.float64).expand(2, -1, -1)
+    a = torch.tensor([1.0, -0.5, 0.3], dtype=torch.float64).view(1, 3, 1).expand(2, -1, -1)
+    with torch.no_grad():
+        exact = torch.cat(reference(q, v, a), -1)
+        coarse, refined = torch.cat(fixed(q, v, a), -1), torch.cat(adaptive(q, v, a), -1)
+    torch.testing.assert_close(refined[:, :2], coarse[:, :2], rtol=0, atol=1e-12)  # the slow: untouched
+    error_fixed, error_adaptive = (coarse[:, 2] - exact[:, 2]).abs().max(), (refined[:, 2] - exact[:, 2]).abs().max()
+    assert torch.isfinite(refined).all()
+    assert error_adaptive < error_fixed / 50, (error_adaptive, error_fixed)
+    # A bound no state reaches is the fixed steps, gradients included (the length carries no graph).
+    def output_and_gradients(model: VerletVIN) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        start = q.clone().requires_grad_(True)
+        model.zero_grad()
+        out = torch.cat(model(start, v, a), -1)
+        out.square().sum().backward()
+        return out.detach(), [start.grad, *(p.grad for p in model.parameters() if p.grad is not None)]
+
+    (out_fixed, grads_fixed), (out_huge, grads_huge) = output_and_gradients(fixed), output_and_gradients(huge)
+    torch.testing.assert_close(out_huge, out_fixed, rtol=0, atol=1e-12)
+    assert len(grads_huge) == len(grads_fixed) > 1
+    for left, right in zip(grads_huge, grads_fixed):
+        torch.testing.assert_close(left, right, rtol=0, atol=1e-10)
+
+
+def test_adaptive_steps_stop_a_nan_state_without_spreading_it():
+    torch.manual_seed(0)
+    model = VerletVIN(1, 2, 0.1, act_dim=1, mass="configuration", damped=True, hidden_size=8,
+                      substeps=1, max_step=0.01, max_substeps=8).double()
+    q = torch.tensor([[[0.0, 1.0], [0.2, 0.1]]], dtype=torch.float64)
+    v = torch.tensor([[[math.nan, 1.0], [0.5, -0.5]]], dtype=torch.float64)
+    with torch.no_grad():
+        q_next, v_next = model(q, v, torch.zeros(1, 2, 1, dtype=torch.float64))
+        alone = model(q[:, 1:], v[:, 1:], torch.zeros(1, 1, 1, dtype=torch.float64))
+    assert torch.isfinite(q_next[0, 1]).all() and torch.isfinite(v_next[0, 1]).all()
+    torch.testing.assert_close(q_next[:, 1:], alone[0], rtol=0, atol=1e-12)
+    torch.testing.assert_close(v_next[:, 1:], alone[1], rtol=0, atol=1e-12)
+    assert torch.isnan(v_next[0, 0]).any()
+
+
 def test_configuration_mass_step_with_a_constant_mass_is_the_verlet_step():
     mass = torch.tensor([[2.0, 0.5], [0.5, 1.0]], dtype=torch.float64)
     push = torch.tensor([1.0, -2.0], dtype=torch.float64)

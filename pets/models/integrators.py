@@ -70,13 +70,14 @@ def newtonian_step(q: Tensor, q_prev: Tensor, grad_potential_q: Tensor, inverse_
     return 2 * q - q_prev - h**2 * apply_symmetric(inverse_mass, grad_potential_q)
 
 
-def verlet_step(q: Tensor, v: Tensor, h: float, grad_potential: GradientFn, inverse_mass: Tensor,
+def verlet_step(q: Tensor, v: Tensor, h: float | Tensor, grad_potential: GradientFn, inverse_mass: Tensor,
                 applied_force: GradientFn | None = None, damping: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """One forced, damped velocity-Verlet step (the module docstring derives it).
 
     q, v ``[..., N, dof]`` (m or rad, per second); ``inverse_mass [..., dof, dof]`` symmetric
     positive definite; ``applied_force(q)`` the generalised force of the held action
-    (``B(q) a``); ``damping [..., 1, dof]`` the non-negative diagonal of ``D``.
+    (``B(q) a``); ``damping [..., 1, dof]`` the non-negative diagonal of ``D``. ``h`` is one step
+    for all, or one per state (``[..., N, 1]``, as adaptive stepping takes them).
     """
     force = conservative_and_applied(grad_potential, applied_force)
     start = force(q) if damping is None else force(q) - damping * v
@@ -86,6 +87,9 @@ def verlet_step(q: Tensor, v: Tensor, h: float, grad_potential: GradientFn, inve
     if damping is not None:
         # (I + h/2 M^-1 D): scaling column j of M^-1 by D_j is M^-1 D.
         eye = torch.eye(q.shape[-1], dtype=q.dtype, device=q.device)
+        if isinstance(h, Tensor):  # a step per state: a system per state, [..., N, dof, dof]
+            system = eye + 0.5 * h.unsqueeze(-1) * (inverse_mass * damping).unsqueeze(-3)
+            return q_next, torch.linalg.solve(system, v_next.unsqueeze(-1)).squeeze(-1)
         system = eye + 0.5 * h * inverse_mass * damping
         v_next = torch.linalg.solve(system, v_next.transpose(-1, -2)).transpose(-1, -2)
     return q_next, v_next
@@ -129,12 +133,12 @@ def mass_with_kinetic_gradient(mass: MassFn, q: Tensor) -> tuple[Tensor, Callabl
     return (matrix if train else matrix.detach()), kinetic_gradient
 
 
-def configuration_mass_step(q: Tensor, v: Tensor, h: float, grad_potential: GradientFn, mass: MassFn,
+def configuration_mass_step(q: Tensor, v: Tensor, h: float | Tensor, grad_potential: GradientFn, mass: MassFn,
                             applied_force: GradientFn | None = None, damping: Tensor | None = None,
                             iterations: int = 2) -> tuple[Tensor, Tensor]:
     """One forced, damped variational step of ``L = 1/2 q_dot^T M(q) q_dot - U(q)`` with a
     configuration-dependent mass ``M(q)`` (``mass(q) [..., N, dof, dof]``, symmetric positive
-    definite), where ``verlet_step`` needs a constant one. Shapes as ``verlet_step``'s.
+    definite), where ``verlet_step`` needs a constant one. Shapes (and ``h``) as ``verlet_step``'s.
 
     The discrete Lagrangian takes the trapezoidal rule for the kinetic energy too (so the step is
     symmetric and of second order): with ``w = (q1 - q0) / h`` and ``Mbar = (M(q0) + M(q1)) / 2``,
@@ -164,7 +168,8 @@ def configuration_mass_step(q: Tensor, v: Tensor, h: float, grad_potential: Grad
     q_next = q + h * w
     mass_next, kinetic_next = mass_with_kinetic_gradient(mass, q_next)
     end = _times(0.5 * (mass_start + mass_next), w) + 0.25 * h * kinetic_next(w) + 0.5 * h * force(q_next)
-    system = mass_next if damping is None else mass_next + 0.5 * h * torch.diag_embed(damping)  # D: [..., 1, dof, dof]
+    h_matrix = h.unsqueeze(-1) if isinstance(h, Tensor) else h  # [..., N, 1, 1] against D's [..., 1, dof, dof]
+    system = mass_next if damping is None else mass_next + 0.5 * h_matrix * torch.diag_embed(damping)
     return q_next, _solve(system, end)
 
 

@@ -173,19 +173,31 @@ class NewtonianVIN(nn.Module):
 class VerletVIN(nn.Module):
     """The velocity-Verlet VIN on ``(q, q_dot)``, optionally forced (``act_dim > 0``) and damped;
     ``mass="configuration"`` learns ``M(q)`` and steps by ``configuration_mass_step``. One call
-    advances ``h`` seconds in ``substeps`` integrator steps of ``h / substeps``, the action held."""
+    advances ``h`` seconds in ``substeps`` integrator steps of ``h / substeps``, the action held.
+
+    ``max_step`` (position units per step: rad, m) makes the steps adaptive, per state: each
+    step is at most ``h / substeps`` long and short enough that no position moves more than
+    ``max_step`` at the step's starting velocity, but no shorter than ``h / max_substeps``. A
+    fixed step of a fast state (a double pendulum's outer link whips past 40 rad/s) is too long
+    for the implicit step's fixed point to contract, and its rollout runs away to infinity;
+    adaptive steps spend the extra steps on those states only (the others sit out those
+    iterations), so the cost is the substeps taken, not their maximum times the batch."""
 
     def __init__(self, members: int, dof: int, h: float, act_dim: int = 0, angles: tuple[int, ...] = (),
                  damped: bool = False, state_dependent_input: bool = False, hidden_size: int = 64,
                  num_layers: int = 2, activation: str = "tanh",
                  standardise: Callable[[Tensor], Tensor] | None = None, mass: str = "constant",
-                 substeps: int = 1):
+                 substeps: int = 1, max_step: float | None = None, max_substeps: int = 32):
         super().__init__()
         if mass not in MASSES:
             raise ValueError(f"mass must be one of {MASSES}, got {mass!r}")
         if substeps < 1:
             raise ValueError(f"substeps must be at least 1, got {substeps}")
-        self.h, self.substeps = h, substeps
+        if max_step is not None and not max_step > 0:
+            raise ValueError(f"max_step must be positive (or None: fixed steps), got {max_step}")
+        if max_step is not None and max_substeps < substeps:
+            raise ValueError(f"max_substeps ({max_substeps}) must be at least substeps ({substeps})")
+        self.h, self.substeps, self.max_step, self.max_substeps = h, substeps, max_step, max_substeps
         self.potential = Potential(members, dof, angles, hidden_size, num_layers, activation, standardise)
         # A constant mass steps by velocity Verlet (explicit); M(q) by configuration_mass_step.
         self.inverse_mass = InverseMass(members, dof) if mass == "constant" else None
@@ -205,19 +217,51 @@ class VerletVIN(nn.Module):
     def forward(self, q: Tensor, v: Tensor, action: Tensor | None = None, members: Tensor | None = None
                 ) -> tuple[Tensor, Tensor]:
         """q, v ``[B, N, dof]``, action ``[B, N, act]`` -> ``q_next, v_next [B, N, dof]``."""
-        applied = None
-        if self.input_map is not None and action is not None:
-            def applied(position: Tensor) -> Tensor:
-                return self.input_map(position, action, members)
+        damping = self.damping(members)
+        inverse_mass = None if self.mass is not None else self.inverse_mass(members)
+
         def grad_potential(position: Tensor) -> Tensor:
             return self.potential.gradient(position, members)
 
-        h, damping = self.h / self.substeps, self.damping(members)
-        inverse_mass = None if self.mass is not None else self.inverse_mass(members)
-        for _ in range(self.substeps):  # a fixed count from the config, like time in a rollout
+        def step(q: Tensor, v: Tensor, h: float | Tensor, action: Tensor | None) -> tuple[Tensor, Tensor]:
+            applied = None
+            if self.input_map is not None and action is not None:
+                def applied(position: Tensor) -> Tensor:
+                    return self.input_map(position, action, members)
             if self.mass is not None:
-                q, v = configuration_mass_step(q, v, h, grad_potential, lambda position: self.mass(position, members),
+                return configuration_mass_step(q, v, h, grad_potential, lambda position: self.mass(position, members),
                                                applied, damping)
-            else:
-                q, v = verlet_step(q, v, h, grad_potential, inverse_mass, applied, damping)
+            return verlet_step(q, v, h, grad_potential, inverse_mass, applied, damping)
+
+        if self.max_step is None:
+            for _ in range(self.substeps):  # a fixed count from the config, like time in a rollout
+                q, v = step(q, v, self.h / self.substeps, action)
+            return q, v
+        return self._adaptive(q, v, action, step)
+
+    def _adaptive(self, q: Tensor, v: Tensor, action: Tensor | None, step: Callable) -> tuple[Tensor, Tensor]:
+        """``forward`` in steps of each state's own length (the class docstring); at most
+        ``max_substeps`` iterations, each over the states (columns ``N``) with time left."""
+        if action is not None:
+            action = action.expand(*q.shape[:-1], action.shape[-1])
+        longest, shortest = self.h / self.substeps, self.h / self.max_substeps
+        remaining = q.new_full((*q.shape[:-1], 1), self.h)  # seconds left, per state
+        for iteration in range(self.max_substeps):
+            # The length is chosen, not learned: from the velocity without its graph. The time left
+            # is split into equal steps of at most that length, so the last one ends on h exactly.
+            bound = (self.max_step / v.detach().abs().amax(-1, keepdim=True)).clamp(shortest, longest)
+            length = remaining / torch.ceil(remaining / bound - 1e-6).clamp_min(1)
+            if iteration == self.max_substeps - 1:
+                length = remaining
+            # NaN (a state already non-finite) compares false: such a state stops where it is.
+            live = (remaining > 0).reshape(-1, q.shape[-2]).any(0).nonzero().squeeze(-1)
+            if live.numel() == 0:
+                break
+            q_live, v_live, h_live = q.index_select(-2, live), v.index_select(-2, live), length.index_select(-2, live)
+            q_next, v_next = step(q_live, v_live, h_live,
+                                  None if action is None else action.index_select(-2, live))
+            moving = h_live > 0  # a state of another member in a live column, or a finished one
+            q = q.index_copy(-2, live, torch.where(moving, q_next, q_live))
+            v = v.index_copy(-2, live, torch.where(moving, v_next, v_live))
+            remaining = remaining - length
         return q, v

@@ -50,7 +50,8 @@ class VINNetwork(nn.Module):
                                   state_dependent_input=True, hidden_size=cfg.hidden_size,
                                   num_layers=cfg.num_layers, activation=cfg.activation,
                                   standardise=self._standardise_positions, mass=cfg.vin_mass,
-                                  substeps=cfg.vin_substeps)
+                                  substeps=cfg.vin_substeps, max_step=cfg.vin_max_step,
+                                  max_substeps=cfg.vin_max_substeps)
         # The log-variance head sees angles as sin and cos only: a raw angle is not periodic, and
         # where it is not wrapped (Pendulum-v1's) it would extrapolate as the pole turns over.
         self.head_columns = [i for i in range(obs_dim + act_dim) if i not in self.angle_columns]
