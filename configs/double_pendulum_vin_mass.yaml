@@ -3,11 +3,11 @@
 # (model.vin_mass=configuration): the double pendulum's true mass matrix couples the links through
 # cos(theta2). Otherwise configs/double_pendulum_vin.yaml, with the longer fits of
 # configs/cartpole_vin_mass.yaml (200 epochs, patience 20).
-# A known limit: at this task's 0.1 s control period and its speeds (up to ~70 rad/s) the
-# step's implicit equation stops contracting, and open-loop rollouts of 5-20 steps diverge for
-# some members (docs/results.md); the planner scores those candidates -inf. With
-# model.vin_substeps=4 it swung the pendulum up on seeds 0 and 1 (first success at trials 13 and
-# 11, the only model here that did) and seed 2's fit stopped with a NaN loss: not yet the default.
+# The steps are adaptive (model.vin_max_step): the outer link whips past 40 rad/s, and one
+# implicit step of the 0.1 s control period (or four fixed ones) at such speeds stops
+# contracting, so open-loop rollouts ran away to infinity and one seed's fit ended in NaN
+# (docs/results.md). Here each period takes at least 4 steps, and a fast state as many more as
+# keep every angle's change per step within 0.5 rad, at most 16.
 task: double_pendulum
 seed: 0
 trials: 15
@@ -16,6 +16,9 @@ video_every: 0
 model:
   type: VIN_PE
   vin_mass: configuration
+  vin_substeps: 4
+  vin_max_step: 0.5
+  vin_max_substeps: 16
   ensemble_size: 5
   hidden_size: 64
   num_layers: 2
