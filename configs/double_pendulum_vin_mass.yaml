@@ -7,7 +7,8 @@
 # implicit step of the 0.1 s control period (or four fixed ones) at such speeds stops
 # contracting, so open-loop rollouts ran away to infinity and one seed's fit ended in NaN
 # (docs/results.md). Here each period takes at least 4 steps, and a fast state as many more as
-# keep every angle's change per step within 0.5 rad, at most 16.
+# keep every angle's change per step within 0.5 rad at the step's starting velocity, at most 16
+# (so above 80 rad/s a step moves more). Planning costs ~90x the MLP's (docs/results.md).
 task: double_pendulum
 seed: 0
 trials: 15

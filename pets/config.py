@@ -326,6 +326,7 @@ def validate(cfg: Config) -> Config:
            f"must be positive, or null for fixed steps; got {m.vin_max_step}")
     _check(m.vin_max_step is None or m.type.startswith("VIN"), "model.vin_max_step",
            f"applies to the VIN models (VIN_PE, VIN_P); model.type is {m.type!r}")
+    _check(m.vin_max_substeps >= 1, "model.vin_max_substeps", f"must be at least 1, got {m.vin_max_substeps}")
     _check(m.vin_max_step is None or m.vin_max_substeps >= m.vin_substeps, "model.vin_max_substeps",
            f"must be at least model.vin_substeps ({m.vin_substeps}), got {m.vin_max_substeps}")
     _check(p.propagation in PROPAGATIONS, "planner.propagation",

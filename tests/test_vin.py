@@ -396,6 +396,38 @@ def test_adaptive_steps_refine_fast_states_only(mass):
         torch.testing.assert_close(left, right, rtol=0, atol=1e-10)
 
 
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_adaptive_step_lengths_per_state(dtype):
+    """The lengths ``_adaptive`` hands its step: recorded with a constant-velocity step."""
+    model = VerletVIN(2, 2, 0.1, substeps=4, max_step=0.05, max_substeps=32)
+    lengths = []
+
+    def drift(q, v, h, action):  # the action carries each column's index through the selection
+        lengths.append((h, action[..., 0].long()))
+        return q + h * v, v
+
+    # Column 0: member 0 slow (4 steps of h/4), member 1 fast (the 32-step floor); column 1:
+    # 2 rad/s in both (0.05 / 2 = h/4 exactly: 4 steps); column 2: 10 rad/s (h/20: 20 steps).
+    v = torch.tensor([[[0.1, 0.0], [2.0, 0.0], [10.0, 0.0]],
+                      [[100.0, 0.0], [-2.0, 1.0], [0.0, -10.0]]], dtype=dtype, requires_grad=True)
+    q = torch.zeros(2, 3, 2, dtype=dtype)
+    columns = torch.arange(3, dtype=dtype).view(1, 3, 1).expand(2, -1, -1)
+    q_next, _ = model._adaptive(q, v, columns, drift)
+    assert all(not h.requires_grad for h, _ in lengths)  # the length carries no graph
+    assert len(lengths) == 32
+    # Every state's lengths sum to h; each state moved exactly v h (constant velocity).
+    torch.testing.assert_close(q_next, 0.1 * v.detach(), rtol=1e-5, atol=1e-6)
+    per_state = torch.zeros(2, 3, dtype=torch.float64)
+    counts = torch.zeros(2, 3, dtype=torch.long)
+    for h, live in lengths:  # h [2, live, 1]: the live columns of that pass (0 for a finished state)
+        per_state[:, live[0]] += h.squeeze(-1).double()
+        counts[:, live[0]] += (h.squeeze(-1) > 0).long()
+        assert (h <= 0.1 / 4 * (1 + 1e-4)).all()
+        assert ((h == 0) | (h >= 0.1 / 32 * (1 - 1e-3))).all()  # no step under the floor, none doubled
+    torch.testing.assert_close(per_state, torch.full((2, 3), 0.1, dtype=torch.float64), rtol=1e-5, atol=0)
+    assert counts.tolist() == [[4, 4, 20], [32, 4, 20]]
+
+
 def test_adaptive_steps_stop_a_nan_state_without_spreading_it():
     torch.manual_seed(0)
     model = VerletVIN(1, 2, 0.1, act_dim=1, mass="configuration", damped=True, hidden_size=8,

@@ -180,8 +180,8 @@ class VerletVIN(nn.Module):
     ``max_step`` at the step's starting velocity, but no shorter than ``h / max_substeps``. A
     fixed step of a fast state (a double pendulum's outer link whips past 40 rad/s) is too long
     for the implicit step's fixed point to contract, and its rollout runs away to infinity;
-    adaptive steps spend the extra steps on those states only (the others sit out those
-    iterations), so the cost is the substeps taken, not their maximum times the batch."""
+    adaptive steps spend the extra steps on those states only: a call makes as many passes as
+    its fastest state needs, each over the columns ``N`` with time left."""
 
     def __init__(self, members: int, dof: int, h: float, act_dim: int = 0, angles: tuple[int, ...] = (),
                  damped: bool = False, state_dependent_input: bool = False, hidden_size: int = 64,
@@ -242,22 +242,29 @@ class VerletVIN(nn.Module):
     def _adaptive(self, q: Tensor, v: Tensor, action: Tensor | None, step: Callable) -> tuple[Tensor, Tensor]:
         """``forward`` in steps of each state's own length (the class docstring); at most
         ``max_substeps`` iterations, each over the states (columns ``N``) with time left."""
+        if q.shape[-2] == 0:
+            return q, v
         if action is not None:
             action = action.expand(*q.shape[:-1], action.shape[-1])
         longest, shortest = self.h / self.substeps, self.h / self.max_substeps
-        remaining = q.new_full((*q.shape[:-1], 1), self.h)  # seconds left, per state
+        # Time is kept in at least fp32 (bf16 planning would round the step count), seconds left per state.
+        clock = torch.promote_types(q.dtype, torch.float32)
+        remaining = torch.full((*q.shape[:-1], 1), self.h, dtype=clock, device=q.device)
         for iteration in range(self.max_substeps):
             # The length is chosen, not learned: from the velocity without its graph. The time left
-            # is split into equal steps of at most that length, so the last one ends on h exactly.
-            bound = (self.max_step / v.detach().abs().amax(-1, keepdim=True)).clamp(shortest, longest)
-            length = remaining / torch.ceil(remaining / bound - 1e-6).clamp_min(1)
+            # is split into equal steps of at most that length (a relative margin absorbs the
+            # clock's rounding), so the last one ends on h exactly.
+            speed = v.detach().to(clock).abs().amax(-1, keepdim=True)
+            bound = (self.max_step / speed).clamp(shortest, longest)
+            length = remaining / torch.ceil(remaining / bound * (1 - 1e-4)).clamp_min(1)
             if iteration == self.max_substeps - 1:
                 length = remaining
             # NaN (a state already non-finite) compares false: such a state stops where it is.
             live = (remaining > 0).reshape(-1, q.shape[-2]).any(0).nonzero().squeeze(-1)
             if live.numel() == 0:
                 break
-            q_live, v_live, h_live = q.index_select(-2, live), v.index_select(-2, live), length.index_select(-2, live)
+            q_live, v_live = q.index_select(-2, live), v.index_select(-2, live)
+            h_live = length.index_select(-2, live).to(q.dtype)
             q_next, v_next = step(q_live, v_live, h_live,
                                   None if action is None else action.index_select(-2, live))
             moving = h_live > 0  # a state of another member in a live column, or a finished one
