@@ -322,18 +322,29 @@ def test_configuration_mass_step_converges_at_second_order_and_keeps_the_energy(
     assert error[-1000:].max() < 1.5 * error[:1000].max()
 
 
+def small_vin(mass: str, h: float, **steps) -> VerletVIN:
+    """A forced, damped two-member VIN on the cart-pole's coordinates (fp64); ``steps``: its
+    substeps, max_step, max_substeps."""
+    return VerletVIN(2, 2, h, act_dim=1, angles=(1,), damped=True, mass=mass, hidden_size=16, **steps).double()
+
+
+@torch.no_grad()
+def perturb(model: VerletVIN) -> VerletVIN:
+    """Move the parameters away from the initial identity mass and zero heads (seeded by the caller)."""
+    for parameter in model.parameters():
+        parameter.add_(0.3 * torch.randn_like(parameter))
+    return model
+
+
 @pytest.mark.parametrize("mass", ["constant", "configuration"])
 @torch.no_grad()
 def test_substeps_divide_the_control_period_and_converge(mass):
     torch.manual_seed(0)
 
     def vin(h: float, substeps: int) -> VerletVIN:
-        return VerletVIN(2, 2, h, act_dim=1, angles=(1,), damped=True, mass=mass, hidden_size=16,
-                         substeps=substeps).double()
+        return small_vin(mass, h, substeps=substeps)
 
-    coarse = vin(0.1, 5)
-    for parameter in coarse.parameters():  # away from the initial identity mass and zero heads
-        parameter.add_(0.3 * torch.randn_like(parameter))
+    coarse = perturb(vin(0.1, 5))
     q, v = CART_Q.expand(2, -1, -1), CART_V.expand(2, -1, -1)
     a = torch.tensor([1.0, -0.5], dtype=torch.float64).view(1, 2, 1).expand(2, -1, -1)
     fine = vin(0.02, 1)
@@ -358,14 +369,10 @@ def test_substeps_divide_the_control_period_and_converge(mass):
 def test_adaptive_steps_refine_fast_states_only(mass):
     torch.manual_seed(0)
 
-    def vin(**kwargs) -> VerletVIN:
-        return VerletVIN(2, 2, 0.1, act_dim=1, angles=(1,), damped=True, mass=mass, hidden_size=16,
-                         **kwargs).double()
+    def vin(**steps) -> VerletVIN:
+        return small_vin(mass, 0.1, **steps)
 
-    fixed = vin(substeps=2)
-    with torch.no_grad():
-        for parameter in fixed.parameters():
-            parameter.add_(0.3 * torch.randn_like(parameter))
+    fixed = perturb(vin(substeps=2))
     adaptive, reference, huge = vin(substeps=2, max_step=0.05, max_substeps=64), vin(substeps=1000), \
         vin(substeps=2, max_step=1e9)
     for model in (adaptive, reference, huge):
