@@ -30,7 +30,9 @@ from pets.tasks.cartpole import (
 )
 from pets.tasks.pendulum import (
     DOUBLE_PENDULUM_ANGLE_LIMIT,
+    AbsoluteAngles,
     PendulumAngleObservation,
+    double_pendulum_absolute_reward,
     double_pendulum_preprocess,
     double_pendulum_reward,
     pendulum_reward,
@@ -38,8 +40,9 @@ from pets.tasks.pendulum import (
 from pets.tasks.robotics import GoalObservation, _register_robotics, flatten_dict_observation
 
 __all__ = ["CARTPOLE_POLE_LENGTH", "DOUBLE_PENDULUM_ANGLE_LIMIT", "PILCO_POLE_LENGTH", "PILCO_WALL", "TASKS",
-           "GoalObservation", "PendulumAngleObservation", "RewardFn", "Task", "TerminationFn", "UnsupportedTaskError",
-           "cartpole_preprocess", "double_pendulum_preprocess", "double_pendulum_reward", "get_task",
+           "AbsoluteAngles", "GoalObservation", "PendulumAngleObservation", "RewardFn", "Task", "TerminationFn",
+           "UnsupportedTaskError", "cartpole_preprocess", "double_pendulum_absolute_reward",
+           "double_pendulum_preprocess", "double_pendulum_reward", "get_task",
            "pendulum_reward", "pilco_cartpole_reward", "swingup_reward"]
 
 TASKS: dict[str, Task] = cartpole.TASKS | pendulum.TASKS | mujoco.TASKS | robotics.TASKS

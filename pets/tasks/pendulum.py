@@ -67,6 +67,41 @@ def double_pendulum_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Ten
     return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * DOUBLE_PENDULUM_COST_WIDTH**2)))
 
 
+class AbsoluteAngles(gym.ObservationWrapper):
+    """The double pendulum's observation ``[theta1, theta2, theta1_dot, theta2_dot]`` (the outer
+    link relative to the inner) -> ``[theta1, phi2, theta1_dot, phi2_dot]`` with ``phi2 = theta1 +
+    theta2`` the outer link's own angle from hanging, as PILCO's double pendulum is written: the
+    tip is then linear in the sines and cosines of the two angles, which PILCO's and GP-MPC's
+    closed-form expected cost needs. ``theta1`` (and so the inner link's angle limit) is unchanged."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float64)
+
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        theta1, theta2, omega1, omega2 = observation
+        return np.array([theta1, theta1 + theta2, omega1, omega1 + omega2], dtype=np.float64)
+
+
+def double_pendulum_absolute_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """``double_pendulum_reward`` on ``next_obs [N, 4] = [theta1, phi2, theta1_dot, phi2_dot]``
+    (absolute angles, ``AbsoluteAngles``)."""
+    theta1, outer = next_obs[..., 0], next_obs[..., 1]
+    dx = -DOUBLE_PENDULUM_LINK * (torch.sin(theta1) + torch.sin(outer))
+    dz = -DOUBLE_PENDULUM_LINK * (torch.cos(theta1) + torch.cos(outer)) - 2 * DOUBLE_PENDULUM_LINK
+    return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * DOUBLE_PENDULUM_COST_WIDTH**2)))
+
+
+def _double_pendulum_tip_cost() -> tuple[Tensor, Tensor]:
+    """(t, W) on ``z = [theta1, phi2, theta1_dot, phi2_dot, sin theta1, sin phi2, cos theta1,
+    cos phi2]`` (absolute angles): the tip is ``C z`` with rows ``-l (sin theta1 + sin phi2)`` and
+    ``-l (cos theta1 + cos phi2)``, and ``C t = (0, 2 l)`` (both links upright)."""
+    C = torch.zeros(2, 8, dtype=torch.float64)
+    C[0, 4], C[0, 5], C[1, 6], C[1, 7] = (-DOUBLE_PENDULUM_LINK,) * 4
+    target = torch.tensor([torch.pi, torch.pi, 0.0, 0.0, 0.0, 0.0, -1.0, -1.0], dtype=torch.float64)
+    return target, C.T @ C / DOUBLE_PENDULUM_COST_WIDTH**2
+
+
 def double_pendulum_preprocess(obs: Tensor) -> Tensor:
     """[theta1, theta2, theta1_dot, theta2_dot] -> [sin, cos theta1, sin, cos theta2, theta1_dot, theta2_dot]."""
     angles = obs[..., :2]
@@ -91,11 +126,18 @@ TASKS: dict[str, Task] = {
         name="double_pendulum", env_id=DOUBLE_PENDULUM_ID, reward_fn=double_pendulum_reward,
         obs_preprocess=double_pendulum_preprocess, angles=(0, 1), positions=(0, 1), velocities=(2, 3),
     ),
-    "double_pendulum_safe": Task(  # the inner link's angle limited: crossing it ends the trial
-        name="double_pendulum_safe", env_id=DOUBLE_PENDULUM_ID, reward_fn=double_pendulum_reward,
+    # The safe-exploration double pendulum: the inner link's angle limited (crossing it ends the
+    # trial), observed in absolute angles (AbsoluteAngles) so that PILCO and GP-MPC have their
+    # closed-form cost. The start: the env's N(0, 0.1^2) per entry in its own (relative)
+    # coordinates, so phi2 and phi2_dot have std 0.1 sqrt 2; the task's diagonal start
+    # distribution leaves out their correlation of 1/sqrt 2 with theta1 and theta1_dot.
+    "double_pendulum_safe": Task(
+        name="double_pendulum_safe", env_id=DOUBLE_PENDULUM_ID, reward_fn=double_pendulum_absolute_reward,
         termination_fn=violation_termination(DOUBLE_PENDULUM_CONSTRAINTS),
         obs_preprocess=double_pendulum_preprocess, angles=(0, 1), positions=(0, 1), velocities=(2, 3),
-        env_kwargs={"angle_limit": DOUBLE_PENDULUM_ANGLE_LIMIT},
+        env_kwargs={"angle_limit": DOUBLE_PENDULUM_ANGLE_LIMIT}, wrappers=(AbsoluteAngles,),
+        saturating_cost=_double_pendulum_tip_cost(),
+        start_distribution=((0.0,) * 4, (0.1, 0.1 * math.sqrt(2), 0.1, 0.1 * math.sqrt(2))),
         constraints=DOUBLE_PENDULUM_CONSTRAINTS, reward_after_termination=-1.0,
     ),
 }

@@ -1,0 +1,182 @@
+"""Safe exploration, Kamthe & Deisenroth's table (AISTATS 2018): constraint violations over the
+learning trials and trials to 90% success, for every method on both constrained tasks.
+
+    python benchmarks/safe_exploration.py --seeds 0 1 2 3 4 --out benchmarks/out/safe_exploration threads=1
+    python benchmarks/safe_exploration.py --tasks cartpole --methods GP-MPC-Var PETS-CC --seeds 0
+
+Methods (each a config of ``configs/`` and its overrides, ``METHODS``): PILCO with the
+constraint as a high-cost region, GP-MPC-Mean, GP-MPC-Var, Zero-Var, PETS unconstrained and
+PETS with chance constraints; tasks: ``cartpole_pilco_wall`` (the wall at x = -0.7 m) and
+``double_pendulum_safe`` (the inner link within 225 degrees). Each (seed, task, method) is its
+own ``train.py`` run under ``OUT/runs/<task>/<method>/seed<k>``, seeds outermost, so that a
+stopped benchmark has every method on its first seeds; a finished run is reused and an
+interrupted one resumed (``first_success.train``), so the command can be stopped and started
+again. A trial violates when the env ended it on the constraint (``eval/violation``); it
+succeeds by the task's rule at its end (``eval/success``). The random first trial is counted
+apart: the table counts the learning trials after it, as the paper's 10 seeds x 10 trials.
+"Trials to 90%": the first learning trial at which at least 90% of the seeds succeeded.
+
+Prints the table (the published figures beside ours) and writes ``results.json`` (every run's
+per-trial rows and the summary) and, with matplotlib, ``safe_exploration.png`` (cumulative
+violations and the fraction of seeds succeeding, per trial).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from first_success import read_rows, train  # noqa: E402
+
+from pets.config import load_config  # noqa: E402
+
+TASKS = {"cartpole": "cartpole_pilco_wall", "double_pendulum": "double_pendulum_safe"}
+METHODS: dict[str, dict[str, tuple[str, tuple[str, ...]]]] = {
+    "cartpole": {
+        "PILCO": ("configs/cartpole_pilco_wall_pilco.yaml", ()),
+        "GP-MPC-Mean": ("configs/cartpole_pilco_wall_gpmpc.yaml", ("gp_mpc.variant=mean",)),
+        "GP-MPC-Var": ("configs/cartpole_pilco_wall_gpmpc.yaml", ("gp_mpc.variant=var",)),
+        "Zero-Var": ("configs/cartpole_pilco_wall_gpmpc.yaml", ("gp_mpc.variant=zero_var",)),
+        "PETS": ("configs/cartpole_pilco_wall_pets.yaml", ("planner.chance_constraint=false",)),
+        "PETS-CC": ("configs/cartpole_pilco_wall_pets.yaml", ("planner.chance_constraint=true",)),
+    },
+    "double_pendulum": {
+        "PILCO": ("configs/double_pendulum_safe_pilco.yaml", ()),
+        "GP-MPC-Mean": ("configs/double_pendulum_safe_gpmpc.yaml", ("gp_mpc.variant=mean",)),
+        "GP-MPC-Var": ("configs/double_pendulum_safe_gpmpc.yaml", ("gp_mpc.variant=var",)),
+        "Zero-Var": ("configs/double_pendulum_safe_gpmpc.yaml", ("gp_mpc.variant=zero_var",)),
+        "PETS": ("configs/double_pendulum_safe_pets.yaml", ("planner.chance_constraint=false",)),
+        "PETS-CC": ("configs/double_pendulum_safe_pets.yaml", ("planner.chance_constraint=true",)),
+    },
+}
+PUBLISHED: dict[tuple[str, str], tuple[str, str]] = {
+    # (violations over 10 seeds x 10 trials, trials to 90% success): Kamthe & Deisenroth (2018),
+    # as issue 14 quotes them; "GP-MPC" reaches 90% on the cart-pole after 3 trials, two fewer
+    # than PILCO (the variant is not split there).
+    ("cartpole", "PILCO"): ("16/100", "5"),
+    ("cartpole", "GP-MPC-Mean"): ("21/100", "3 (GP-MPC)"),
+    ("cartpole", "GP-MPC-Var"): ("3/100", "3 (GP-MPC)"),
+    ("double_pendulum", "GP-MPC-Mean"): ("26/100", ""),
+    ("double_pendulum", "GP-MPC-Var"): ("11/100", ""),
+}
+SUCCESS_FRACTION = 0.9
+
+
+def run_summary(run_dir: Path, random_trials: int) -> dict:
+    """One run's per-trial violations, successes and returns, the random trials apart."""
+    rows = read_rows(run_dir)
+    learning = [row for row in rows if row["trial"] >= random_trials]
+    random = [row for row in rows if row["trial"] < random_trials]
+    return {
+        "run_dir": str(run_dir),
+        "random_violations": int(sum(bool(row.get("eval/violation")) for row in random)),
+        "violation": [bool(row.get("eval/violation")) for row in learning],
+        "success": [bool(row.get("eval/success")) for row in learning],
+        "return": [float(row["eval/return"]) for row in learning],
+        "wall_s_per_trial": float(np.mean([row["time/trial_s"] for row in learning])) if learning else math.nan,
+    }
+
+
+def method_summary(runs: list[dict]) -> dict:
+    """Over a method's seeds: violations in the learning trials, the fraction of seeds succeeding
+    at each trial (over the trials every seed has), and the first trial where it reaches 90%."""
+    trials = min((len(run["success"]) for run in runs), default=0)
+    fraction = [float(np.mean([run["success"][t] for run in runs])) for t in range(trials)]
+    reached = next((t + 1 for t, f in enumerate(fraction) if f >= SUCCESS_FRACTION), None)
+    violations = sum(sum(run["violation"][:trials]) for run in runs)
+    return {
+        "seeds": len(runs), "trials": trials, "violations": int(violations), "learning_trials": trials * len(runs),
+        "random_violations": int(sum(run["random_violations"] for run in runs)),
+        "success_fraction": fraction, "trials_to_90": reached,
+        "final_success": fraction[-1] if fraction else math.nan,
+        "wall_s_per_trial": float(np.mean([run["wall_s_per_trial"] for run in runs])) if runs else math.nan,
+    }
+
+
+def table(summaries: dict[str, dict[str, dict]]) -> str:
+    lines = ["| task | method | seeds x trials | violations (learning trials) | published | "
+             "trials to 90% success | published | success at the last trial | random-trial violations | "
+             "wall s per trial |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for task, methods in summaries.items():
+        for method, s in methods.items():
+            violations, to_90 = PUBLISHED.get((task, method), ("", ""))
+            reached = "never" if s["trials_to_90"] is None else str(s["trials_to_90"])
+            lines.append(
+                f"| {TASKS[task]} | {method} | {s['seeds']} x {s['trials']} | {s['violations']}/{s['learning_trials']} "
+                f"| {violations} | {reached} | {to_90} | {s['final_success']:.2f} | {s['random_violations']}/"
+                f"{s['seeds']} | {s['wall_s_per_trial']:.0f} |")
+    return "\n".join(lines)
+
+
+def plot(summaries: dict[str, dict[str, dict]], results: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    fig, axes = plt.subplots(2, len(summaries), figsize=(5.5 * len(summaries), 7), squeeze=False)
+    for column, (task, methods) in enumerate(summaries.items()):
+        for method, s in methods.items():
+            trials = np.arange(1, s["trials"] + 1)
+            per_trial = np.sum([run["violation"][: s["trials"]] for run in results[task][method]], axis=0)
+            axes[0, column].plot(trials, np.cumsum(per_trial), marker="o", label=f"{method} ({s['seeds']} seeds)")
+            axes[1, column].plot(trials, s["success_fraction"], marker="o", label=method)
+        axes[0, column].set_title(TASKS[task])
+        axes[0, column].set_ylabel("violations so far (all seeds)")
+        axes[1, column].set_ylabel("fraction of seeds succeeding")
+        axes[1, column].set_ylim(-0.05, 1.05)
+        axes[1, column].axhline(SUCCESS_FRACTION, color="grey", lw=0.8, ls="--")
+        axes[1, column].set_xlabel("learning trial (after the random one)")
+        for ax in axes[:, column]:
+            ax.grid(alpha=0.3)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        axes[0, column].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
+    parser.add_argument("--methods", nargs="+", default=list(METHODS["cartpole"]), choices=list(METHODS["cartpole"]))
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "safe_exploration")
+    parser.add_argument("overrides", nargs="*", help="key=value for every run (e.g. threads=1)")
+    args = parser.parse_args()
+    results: dict[str, dict[str, list[dict]]] = {}
+    summaries: dict[str, dict[str, dict]] = {}
+    for seed in args.seeds:
+        for task in args.tasks:
+            for method in args.methods:
+                config, extra = METHODS[task][method]
+                overrides = [*extra, *args.overrides]
+                run_dir = train(str(ROOT / config), seed, args.out / "runs" / task / method / f"seed{seed}", overrides)
+                random_trials = load_config(run_dir / "config.yaml", []).random_trials
+                results.setdefault(task, {}).setdefault(method, []).append(run_summary(run_dir, random_trials))
+                summaries.setdefault(task, {})[method] = method_summary(results[task][method])
+                args.out.mkdir(parents=True, exist_ok=True)
+                (args.out / "results.json").write_text(json.dumps(
+                    {"seeds": args.seeds, "overrides": args.overrides, "runs": results, "summary": summaries},
+                    indent=1))
+    print(table(summaries))
+    try:
+        plot(summaries, results, args.out / "safe_exploration.png")
+        print(f"wrote {args.out / 'safe_exploration.png'}")
+    except ImportError:
+        print("no plot: matplotlib is not installed (pip install -e '.[plot]')")
+    print(f"raw numbers: {args.out / 'results.json'}")
+
+
+if __name__ == "__main__":
+    main()

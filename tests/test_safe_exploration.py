@@ -1,0 +1,56 @@
+"""benchmarks/safe_exploration.py: what it counts, and that each row runs the method it names."""
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from safe_exploration import METHODS, ROOT, TASKS, method_summary, run_summary, table  # noqa: E402
+
+from pets.config import load_config  # noqa: E402
+
+
+def _run(directory: Path, violations: list[int], successes: list[int]) -> Path:
+    directory.mkdir(parents=True)
+    rows = [{"trial": t, "eval/return": -30.0 + t, "eval/violation": v, "eval/success": s, "time/trial_s": 10.0}
+            for t, (v, s) in enumerate(zip(violations, successes))]
+    (directory / "trials.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
+    return directory
+
+
+def test_violations_of_the_random_trial_are_apart_and_90_percent_needs_nine_in_ten(tmp_path):
+    # Trial 0 random (a violation there is not counted in the table), then 4 learning trials.
+    runs = [run_summary(_run(tmp_path / f"s{k}", v, s), random_trials=1) for k, (v, s) in enumerate([
+        ([1, 0, 1, 0, 0], [0, 0, 0, 1, 1]),
+        ([1, 1, 0, 0, 0], [0, 0, 1, 1, 1]),
+        ([0, 0, 0, 0, 0], [0, 0, 1, 0, 1]),
+    ])]
+    assert runs[0]["violation"] == [False, True, False, False] and runs[0]["random_violations"] == 1
+    summary = method_summary(runs)
+    assert summary["violations"] == 2 and summary["learning_trials"] == 12 and summary["random_violations"] == 2
+    assert summary["success_fraction"] == [0.0, 2 / 3, 2 / 3, 1.0]
+    assert summary["trials_to_90"] == 4  # 2 of 3 seeds is not 90%
+    assert "| 2/12 |" in table({"cartpole": {"GP-MPC-Var": summary}}) and "3/100" in table(
+        {"cartpole": {"GP-MPC-Var": summary}})  # the published figure beside ours
+
+
+def test_a_seed_with_fewer_trials_so_far_bounds_the_trials_counted(tmp_path):
+    runs = [run_summary(_run(tmp_path / "long", [0, 1, 1, 1], [0, 1, 1, 1]), 1),
+            run_summary(_run(tmp_path / "short", [0, 0], [0, 1]), 1)]
+    summary = method_summary(runs)
+    assert summary["trials"] == 1 and summary["violations"] == 1 and summary["trials_to_90"] == 1
+
+
+def test_every_row_loads_and_runs_the_method_it_names():
+    for task, methods in METHODS.items():
+        for method, (config, overrides) in methods.items():
+            cfg = load_config(ROOT / config, list(overrides))
+            assert cfg.task == TASKS[task], (task, method)
+            if method.startswith("GP-MPC") or method == "Zero-Var":
+                assert cfg.controller == "gp_mpc" and cfg.model.type == "GP"
+                variants = {"GP-MPC-Mean": "mean", "GP-MPC-Var": "var", "Zero-Var": "zero_var"}
+                assert cfg.gp_mpc.variant == variants[method]
+            elif method == "PILCO":
+                assert cfg.controller == "pilco" and cfg.pilco.constraint_cost > 0
+            else:
+                assert cfg.controller == "mpc" and cfg.planner.chance_constraint == (method == "PETS-CC")
