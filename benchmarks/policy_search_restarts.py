@@ -106,11 +106,14 @@ def main() -> None:
     candidates += [(f"fresh policy {i}", agent._new_policy(start)) for i in range(args.fresh)]
     for name, policy in candidates:
         began = time.perf_counter()
-        predicted = optimize_policy(policy, objective_of(policy), args.iterations)
+        search = optimize_policy(policy, objective_of(policy), args.iterations)
+        predicted = search.value
         rows.append({"start": name, "predicted_cost": predicted, "gradient_norm": math.nan,
                      "flat_fraction": flat_fraction(policy), "seconds": time.perf_counter() - began,
-                     "real_return": real_return(policy)})
-        print(f"  {name}: predicted {predicted:.2f}, real {rows[-1]['real_return']:.2f}", file=sys.stderr)
+                     "real_return": real_return(policy), "search_iterations": search.iterations,
+                     "search_evaluations": search.evaluations, "search_stop": search.stop})
+        print(f"  {name}: predicted {predicted:.2f}, real {rows[-1]['real_return']:.2f} ({search.iterations} "
+              f"iterations, {search.evaluations} evaluations, stop: {search.stop})", file=sys.stderr)
         write()
     close_env(parts.env)
 

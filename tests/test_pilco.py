@@ -155,7 +155,7 @@ def test_policy_search_lowers_the_predicted_cost():
 
     with torch.no_grad():
         before = float(objective())
-    after = optimize_policy(policy, objective, iterations=30)
+    after = optimize_policy(policy, objective, iterations=30).value
     assert after < before - 0.5, (before, after)
 
 
@@ -258,9 +258,48 @@ def test_policy_search_survives_a_cost_that_is_not_finite_somewhere():
 
     with torch.no_grad():
         start = float(objective())
-    value = optimize_policy(policy, objective, iterations=20)
+    value = optimize_policy(policy, objective, iterations=20).value
     assert value == value and value < start  # finite (not NaN) and lower
     assert policy.weight.item() < 1
+
+
+def test_policy_search_treats_a_failed_solve_as_a_very_high_cost():
+    """Past w = 1 the propagation's solve fails (a singular matrix): the search goes on inside
+    the region where it works, and ends there, lower than it started."""
+    policy = torch.nn.Linear(1, 1, bias=False).double()
+    with torch.no_grad():
+        policy.weight.fill_(-2.0)
+
+    def objective():
+        w = policy.weight[0, 0]
+        matrix = torch.stack([torch.stack([w.new_ones(()), w.new_ones(())]),
+                              torch.stack([w.new_ones(()), torch.where(w < 1, w.new_full((), 2.0), w.new_ones(()))])])
+        return torch.linalg.solve(matrix, torch.stack([(w - 3) ** 2, w.new_zeros(())]))[0] * 2 - (w - 3) ** 2
+
+    with torch.no_grad():
+        start = float(objective())
+    search = optimize_policy(policy, objective, iterations=20)
+    # The third evaluation (w = 3) fails; had that ended the search, it would stop at w = -1 (48).
+    assert search.value < start and 0.9 < policy.weight.item() < 1
+    assert search.value < 12.5  # the region's lowest cost: 3 (w - 3)^2 at w -> 1 is 12
+    assert search.evaluations >= search.iterations >= 1
+
+
+def test_policy_search_says_whether_it_used_its_budget():
+    policy = torch.nn.Linear(2, 1, bias=False).double()
+
+    def rosenbrock():
+        a, b = policy.weight[0]
+        return (1 - a) ** 2 + 100 * (b - a**2) ** 2
+
+    with torch.no_grad():
+        policy.weight.copy_(torch.tensor([[-1.2, 1.0]]))
+    short = optimize_policy(policy, rosenbrock, iterations=3)
+    assert (short.iterations, short.stop) == (3, "iterations") and short.evaluations >= 3
+    with torch.no_grad():
+        policy.weight.copy_(torch.tensor([[-1.2, 1.0]]))
+    full = optimize_policy(policy, rosenbrock, iterations=500)
+    assert full.stop == "converged" and full.iterations < 500 and full.value < 1e-8
 
 
 def test_a_pilco_run_repeats_itself_given_its_seed(tmp_path):

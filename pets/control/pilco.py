@@ -191,38 +191,65 @@ def long_term_cost(start: Gaussian, policy: GaussianPolicy, gp: ExactGP, angles:
     return total, states
 
 
-def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], iterations: int = 50) -> float:
-    """L-BFGS on ``objective()`` (the long-term cost) over the policy's parameters; returns the
-    final value. ``iterations`` bounds the L-BFGS iterations, and three times that the cost
-    evaluations (line-search trials included; the MATLAB reference allows up to 30 per line
-    search). The policy ends at the best parameters evaluated: a step into a region where the
-    cost is not finite is seen by the line search as a very high cost, and a line search that
-    breaks down (torch's strong-Wolfe search can, on such values) ends the search there."""
+class SearchResult(NamedTuple):
+    """What one policy search did."""
+
+    value: float
+    """The objective at the parameters the policy ends at (the best evaluated)."""
+    iterations: int
+    """L-BFGS iterations taken."""
+    evaluations: int
+    """Evaluations of the objective with its gradient (line-search trials included)."""
+    stop: str
+    """Why it stopped: ``iterations`` or ``evaluations`` (its budget), ``converged`` (the
+    gradient or the change in cost fell under L-BFGS's tolerances), ``line search`` (the line
+    search broke down; the best point seen is kept)."""
+
+
+def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], iterations: int = 50) -> SearchResult:
+    """L-BFGS on ``objective()`` (the long-term cost) over the policy's parameters. ``iterations``
+    bounds the L-BFGS iterations, and three times that the cost evaluations (line-search trials
+    included; the MATLAB reference allows up to 30 per line search). The policy ends at the best
+    parameters evaluated: a step into a region where the cost is not finite, or where a solve
+    in the propagation fails (``torch.linalg.LinAlgError``: a singular matrix), is seen by the
+    line search as a very high cost, and a line search that breaks down (torch's strong-Wolfe
+    search can, on such values) ends the search there."""
     parameters = list(policy.parameters())
-    optimizer = torch.optim.LBFGS(parameters, max_iter=iterations, max_eval=3 * iterations,
-                                  line_search_fn="strong_wolfe")
+    max_eval = 3 * iterations
+    optimizer = torch.optim.LBFGS(parameters, max_iter=iterations, max_eval=max_eval, line_search_fn="strong_wolfe")
     best = {"value": math.inf, "parameters": [p.detach().clone() for p in parameters]}
+
+    def rejected() -> Tensor:
+        for p in parameters:
+            p.grad = torch.zeros_like(p)
+        return torch.tensor(1e10, dtype=torch.float64)
 
     def closure() -> Tensor:
         optimizer.zero_grad()
-        value = objective()
-        if not torch.isfinite(value):
-            for p in parameters:
-                p.grad = torch.zeros_like(p)
-            return torch.tensor(1e10, dtype=value.dtype)
-        value.backward()
+        try:
+            value = objective()
+            if not torch.isfinite(value):
+                return rejected()
+            value.backward()
+        except torch.linalg.LinAlgError:
+            return rejected()
         if value.item() < best["value"]:
             best["value"], best["parameters"] = value.item(), [p.detach().clone() for p in parameters]
         return value
 
+    stop = None
     try:
         optimizer.step(closure)
     except (IndexError, RuntimeError):  # a broken-down line search: keep the best point seen
-        pass
+        stop = "line search"
+    state = optimizer.state[parameters[0]]
+    taken, evaluations = int(state.get("n_iter", 0)), int(state.get("func_evals", 0))
+    if stop is None:
+        stop = "iterations" if taken >= iterations else "evaluations" if evaluations >= max_eval else "converged"
     with torch.no_grad():
         for parameter, kept in zip(parameters, best["parameters"]):
             parameter.copy_(kept)
-        return float(objective())
+        return SearchResult(float(objective()), taken, evaluations, stop)
 
 
 class Prediction(NamedTuple):
@@ -310,12 +337,13 @@ class PILCOAgent:
             self.policy, self.placed = self._new_policy(start), True
         with torch.no_grad():
             before = float(self.objective(start, self.policy)())
-        best = optimize_policy(self.policy, self.objective(start, self.policy), self.cfg.iterations)
+        search = optimize_policy(self.policy, self.objective(start, self.policy), self.cfg.iterations)
+        best, searches = search.value, [search]
         for _ in range(self.cfg.restarts):
             fresh = self._new_policy(start)
-            value = optimize_policy(fresh, self.objective(start, fresh), self.cfg.iterations)
-            if value < best:
-                best, self.policy = value, fresh
+            searches.append(optimize_policy(fresh, self.objective(start, fresh), self.cfg.iterations))
+            if searches[-1].value < best:
+                best, self.policy = searches[-1].value, fresh
         with torch.no_grad():
             _, states = self.predict(start, self.policy)
             states = [start, *states]
@@ -323,7 +351,12 @@ class PILCOAgent:
                 torch.stack([s.mean for s in states]).numpy(),
                 torch.stack([s.cov.diagonal().clamp_min(0).sqrt() for s in states]).numpy(),
                 torch.stack([self.cost(s) for s in states[1:]]).numpy())
-        return {"pilco/predicted_cost_before": before, "pilco/predicted_cost": best}
+        # The search from the policy the last trial ran: how much of its budget it used, and
+        # whether it stopped before it (converged, or a broken-down line search).
+        return {"pilco/predicted_cost_before": before, "pilco/predicted_cost": best,
+                "pilco/search_iterations": float(search.iterations),
+                "pilco/search_evaluations": float(search.evaluations),
+                "pilco/search_stopped_early": float(search.stop in ("converged", "line search"))}
 
     def episode_report(self, observed: np.ndarray) -> tuple[dict[str, float], dict[str, Any]]:
         """After a trial: its observed states ``[steps + 1, D]`` against the prediction made
