@@ -3,7 +3,12 @@
 import torch
 
 from pets.models.gp import ExactGP, GPParameters, negative_log_marginal_likelihood, se_kernel
-from pets.models.sparse_gp import SparseGP, fit_sparse_hyperparameters, fitc_negative_log_marginal_likelihood
+from pets.models.sparse_gp import (
+    INDUCING_JITTER,
+    SparseGP,
+    fit_sparse_hyperparameters,
+    fitc_negative_log_marginal_likelihood,
+)
 
 
 def data(seed: int, n: int = 120, D: int = 2, E: int = 2):
@@ -18,11 +23,13 @@ def data(seed: int, n: int = 120, D: int = 2, E: int = 2):
 
 
 def dense_fitc(X, Y, Z, params, x_test):
-    """FITC written out with n x n matrices and explicit inverses, one output at a time."""
+    """FITC written out with n x n matrices and explicit inverses, one output at a time (K_mm
+    with the package's fixed jitter on its diagonal)."""
     means, variances, nlml = [], [], []
     for a in range(Y.shape[1]):
         p = GPParameters(*(t[a : a + 1] for t in params))
         Kmm, Kmn, Knn = (se_kernel(*pair, p)[0] for pair in ((Z, Z), (Z, X), (X, X)))
+        Kmm = Kmm + INDUCING_JITTER * torch.exp(2 * p.log_signal_std) * torch.eye(len(Z), dtype=torch.float64)
         Qnn = Kmn.T @ torch.linalg.inv(Kmm) @ Kmn
         Lam = torch.diag(torch.diag(Knn - Qnn) + torch.exp(2 * p.log_noise_std))
         nlml.append(-torch.distributions.MultivariateNormal(torch.zeros(len(X), dtype=torch.float64),
@@ -46,14 +53,25 @@ def test_fitc_matches_its_dense_formulas():
     assert torch.allclose(fitc_negative_log_marginal_likelihood(params, Z, X, Y), nlml, rtol=1e-8)
 
 
-def test_fitc_with_every_input_inducing_is_the_exact_gp():
+def test_fitc_with_every_input_inducing_is_the_exact_gp(monkeypatch):
+    """The identity holds for FITC's formulas without the fixed jitter on K_mm; with it (1e-6 of
+    the signal variance), the answer moves by about that fraction times K_mm's conditioning
+    (50 points at lengthscale 0.5 in the unit square: nearly singular), and no further."""
+    import pets.models.sparse_gp as sparse_gp
+
     X, Y, params, g = data(1, n=50)
     x_test = torch.rand(10, 2, generator=g, dtype=torch.float64)
-    exact, sparse = ExactGP(X, Y, params), SparseGP(X, Y, X, params)
+    exact = ExactGP(X, Y, params)
+    jittered = SparseGP(X, Y, X, params)
+    monkeypatch.setattr(sparse_gp, "INDUCING_JITTER", 0.0)
+    sparse = SparseGP(X, Y, X, params)
     for got, expected in zip(sparse.predict(x_test), exact.predict(x_test)):
         assert torch.allclose(got, expected, atol=1e-6)
     assert torch.allclose(fitc_negative_log_marginal_likelihood(params, X, X, Y),
                           negative_log_marginal_likelihood(params, X, Y), rtol=1e-6)
+    mean, var = jittered.predict(x_test)
+    exact_mean, exact_var = exact.predict(x_test)
+    assert torch.allclose(mean, exact_mean, atol=3e-4) and torch.allclose(var, exact_var, atol=3e-5)
 
 
 def test_fitting_inducing_inputs_gets_close_to_the_exact_gp():

@@ -23,16 +23,26 @@ from torch import Tensor
 
 from pets.models.gp import ExactGP, GPParameters, curb_penalty, robust_cholesky, se_kernel
 
+INDUCING_JITTER = 1e-6
+"""Added to ``K_mm``'s diagonal, times each output's signal variance, always (as GPflow and
+GPyTorch add theirs). Inducing inputs that crowd together (a stuck run's trials repeat one
+trajectory) leave ``K_mm`` nearly singular; without the jitter its inverse reached entries of
+3.6e7 on a cart-pole run, the moment-matched variance (a difference of terms that size) kept
+only ~6 of float64's 16 digits, the predicted long-term cost carried rounding noise of ~1e-4,
+and policy search stalled after one L-BFGS iteration at a gradient norm of 13 (docs/results.md)."""
+
 
 def _fitc_factors(params: GPParameters, inducing: Tensor, inputs: Tensor, max_tries: int = 6
                   ) -> tuple[Tensor, Tensor, Tensor, Tensor, float]:
-    """``L [E, m, m]`` (chol K_mm), ``V [E, m, n]``, ``Lambda [E, n]``, ``chol A [E, m, m]``, jitter."""
-    L, jitter = robust_cholesky(se_kernel(inducing, inducing, params), max_tries)
-    V = torch.linalg.solve_triangular(L, se_kernel(inducing, inputs, params), upper=False)
+    """``L [E, m, m]`` (chol K_mm + INDUCING_JITTER s^2 I), ``V [E, m, n]``, ``Lambda [E, n]``, ``chol A
+    [E, m, m]``, and the jitter ``robust_cholesky`` had to add beyond that."""
     signal_var, noise_var = torch.exp(2 * params.log_signal_std), torch.exp(2 * params.log_noise_std)
+    eye = torch.eye(len(inducing), dtype=inputs.dtype)
+    K_mm = se_kernel(inducing, inducing, params) + INDUCING_JITTER * signal_var[:, None, None] * eye
+    L, jitter = robust_cholesky(K_mm, max_tries)
+    V = torch.linalg.solve_triangular(L, se_kernel(inducing, inputs, params), upper=False)
     # K_nn - Q_nn is >= 0 in exact arithmetic; the clamp keeps rounding from making it negative.
     lam = (signal_var[:, None] - V.square().sum(1)).clamp_min(0) + noise_var[:, None]
-    eye = torch.eye(len(inducing), dtype=inputs.dtype)
     A_chol, _ = robust_cholesky(eye + (V / lam[:, None, :]) @ V.transpose(1, 2), max_tries)
     return L, V, lam, A_chol, jitter
 
