@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import pets  # noqa: E402,F401  (registers the envs)
-from pets.config import load_config  # noqa: E402
+from pets.config import ConfigError, flatten, load_config  # noqa: E402
 from pets.evaluate import evaluate  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
 
@@ -39,15 +39,29 @@ def read_rows(run_dir: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
+# Keys that say how a run runs, not what it computes: a stored run may differ in them.
+HOW_IT_RUNS = ("run_dir", "progress", "threads", "device", "tensorboard", "video_every", "video_frames")
+
+
 def train(config: str, seed: int, runs: Path, overrides: list[str]) -> Path:
-    """The run of ``config`` at ``seed`` under ``runs``: reused if complete, resumed if not."""
+    """The run of ``config`` at ``seed`` under ``runs``: reused if complete, resumed if not (with
+    the same overrides). A run there of another configuration (another method, other
+    overrides) is refused with a ``ConfigError`` naming the first key that differs, rather
+    than counted as this one."""
     cfg = load_config(config, [f"seed={seed}", *overrides])
     runs.mkdir(parents=True, exist_ok=True)
     existing = sorted(p for p in runs.iterdir() if (p / "config.yaml").is_file())
+    if existing:
+        wanted, stored = flatten(cfg), flatten(load_config(existing[-1] / "config.yaml", []))
+        for key in wanted.keys() | stored.keys():
+            if key.split(".")[0] not in HOW_IT_RUNS and key != "trials" and wanted.get(key) != stored.get(key):
+                raise ConfigError(f"{existing[-1]} is a run with {key}={stored.get(key)}, not the requested "
+                                  f"{key}={wanted.get(key)}: use another --out, or remove that run")
     if existing and len(read_rows(existing[-1])) >= cfg.trials + cfg.random_trials:
         return existing[-1]
     if existing and (existing[-1] / "checkpoints").is_dir() and any((existing[-1] / "checkpoints").glob("*.pt")):
-        command = ["--resume", str(existing[-1]), "progress=false"]
+        # The overrides again on top of the stored config (``trials`` may extend the run).
+        command = ["--resume", str(existing[-1]), "progress=false", *overrides]
     else:
         command = ["--config", config, f"seed={seed}", f"run_dir={runs}", "progress=false", *overrides]
     subprocess.run([sys.executable, str(ROOT / "train.py"), *command], cwd=ROOT, check=True)

@@ -10,9 +10,13 @@ over a range of ``e`` the cost is smooth there; where they scatter at small ``e`
 rounding noise is about ``e * |scatter|``; a large curvature says how short a step must be
 for the gradient to predict it. Then policy searches from the stored policy at the config's
 horizon, each keeping the best point it evaluated: ``optimize_policy`` as the agent runs it
-(torch's L-BFGS, strong-Wolfe line search, its default tolerances), and Adam at fixed learning
-rates (``--adam``), each for ``--budget`` evaluations. The agent's own objective (its config's
-noise settings), eagerly. Prints two tables; writes the raw numbers as JSON.
+(torch's L-BFGS, strong-Wolfe line search, its default tolerances) for ``--budget``
+iterations (at most three times that many evaluations), and Adam at fixed learning rates
+(``--adam``) for ``--budget`` evaluations. The agent's own objective (its config's
+noise settings), eagerly. ``--inducing-jitter`` replaces the FITC jitter on ``K_mm``
+(``pets.models.sparse_gp.INDUCING_JITTER``; 0 gives the posterior as it was before it) for a
+checkpoint whose GP is sparse, to compare the two on the same hyperparameters and inducing
+inputs. Prints two tables; writes the raw numbers as JSON.
 """
 
 from __future__ import annotations
@@ -33,6 +37,7 @@ from pets.build import build  # noqa: E402
 from pets.checkpoint import CheckpointError, checkpoint_path, load_checkpoint  # noqa: E402
 from pets.config import load_config  # noqa: E402
 from pets.control.pilco import optimize_policy  # noqa: E402
+from pets.models import sparse_gp  # noqa: E402
 from pets.tasks import get_task  # noqa: E402
 
 STEPS = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
@@ -46,9 +51,13 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=100, help="evaluations per search (L-BFGS: its iterations)")
     parser.add_argument("--adam", type=float, nargs="*", default=[1e-2, 1e-3], help="Adam learning rates")
     parser.add_argument("--seed", type=int, default=0, help="the random direction")
+    parser.add_argument("--inducing-jitter", type=float, default=None,
+                        help="the FITC jitter on K_mm, times the signal variance (default: the package's)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "policy_search_landscape.json")
     args = parser.parse_args()
 
+    if args.inducing_jitter is not None:
+        sparse_gp.INDUCING_JITTER = args.inducing_jitter
     cfg = load_config(args.run / "config.yaml", ["progress=false", "video_every=0", "pilco.compile=false"])
     try:
         state = load_checkpoint(checkpoint_path(args.run, args.trial))
@@ -97,6 +106,9 @@ def main() -> None:
                        "rows": rows})
     agent.horizon = horizon
     objective = agent.objective(start, policy)
+    restore()
+    with torch.no_grad():
+        start_cost = float(objective())
 
     searches = []
     restore()
@@ -104,7 +116,7 @@ def main() -> None:
     result = optimize_policy(policy, objective, args.budget)
     searches.append({"search": "optimize_policy (L-BFGS, strong Wolfe)", "best": result.value,
                      "evaluations": result.evaluations, "iterations": result.iterations, "stop": result.stop,
-                     "seconds": time.perf_counter() - began})
+                     "gradient": result.gradient, "seconds": time.perf_counter() - began})
     for rate in args.adam:
         restore()
         optimizer = torch.optim.Adam(parameters, lr=rate)
@@ -116,24 +128,30 @@ def main() -> None:
             best = min(best, float(value.detach()))
             optimizer.step()
         searches.append({"search": f"Adam, learning rate {rate:g}", "best": best, "evaluations": args.budget,
-                         "iterations": args.budget, "stop": "budget", "seconds": time.perf_counter() - began})
+                         "iterations": args.budget, "stop": "budget", "gradient": math.nan,
+                         "seconds": time.perf_counter() - began})
     restore()
 
-    print(f"{args.run} (trial {args.trial}): {count} policy parameters, a random unit direction (seed {args.seed})")
+    print(f"{args.run} (trial {args.trial}): {count} policy parameters, a random unit direction (seed {args.seed}); "
+          f"{type(agent.model.gp).__name__}, largest |inverse| entry {float(agent.model.gp.inverse.abs().max()):.3g}, "
+          f"FITC jitter {sparse_gp.INDUCING_JITTER:g}")
     print(f"{'horizon':>7} {'cost':>10} {'autograd':>11} " + " ".join(f"{'e=' + format(e, 'g'):>11}" for e in STEPS))
     for probe in probes:
         print(f"{probe['horizon']:>7} {probe['cost']:>10.4f} {probe['autograd']:>+11.4f} "
               + " ".join(f"{row['central']:>+11.4f}" for row in probe["rows"]))
         print(f"{'':>7} {'':>10} {'curvature':>11} " + " ".join(f"{row['curvature']:>+11.2e}" for row in probe["rows"]))
-    print(f"\nsearches from the stored policy at horizon {horizon} (its cost {probes[-1]['cost']:.4f} at "
-          f"horizon {probes[-1]['horizon']}):")
-    print(f"{'search':<40} {'best cost':>10} {'evaluations':>11} {'iterations':>10} {'stop':>11} {'s':>6}")
+    print(f"\nsearches from the stored policy at the config's horizon, {horizon} (its cost there: {start_cost:.4f}):")
+    print(f"{'search':<40} {'best cost':>10} {'evaluations':>11} {'iterations':>10} {'stop':>11} "
+          f"{'max |grad|':>10} {'s':>6}")
     for s in searches:
         print(f"{s['search']:<40} {s['best']:>10.4f} {s['evaluations']:>11} {s['iterations']:>10} {s['stop']:>11} "
-              f"{s['seconds']:>6.0f}")
+              f"{s['gradient']:>10.3g} {s['seconds']:>6.0f}")
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"run": str(args.run), "trial": args.trial, "parameters": count,
-                                    "probes": probes, "searches": searches}, indent=1) + "\n")
+                                    "gp": type(agent.model.gp).__name__, "inducing_jitter": sparse_gp.INDUCING_JITTER,
+                                    "inverse_max": float(agent.model.gp.inverse.abs().max()),
+                                    "start_cost": start_cost, "horizon": horizon, "probes": probes,
+                                    "searches": searches}, indent=1) + "\n")
     print(f"raw numbers: {args.out}")
 
 

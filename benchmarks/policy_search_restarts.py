@@ -111,9 +111,11 @@ def main() -> None:
         rows.append({"start": name, "predicted_cost": predicted, "gradient_norm": math.nan,
                      "flat_fraction": flat_fraction(policy), "seconds": time.perf_counter() - began,
                      "real_return": real_return(policy), "search_iterations": search.iterations,
-                     "search_evaluations": search.evaluations, "search_stop": search.stop})
+                     "search_evaluations": search.evaluations, "search_stop": search.stop,
+                     "search_gradient": search.gradient})
         print(f"  {name}: predicted {predicted:.2f}, real {rows[-1]['real_return']:.2f} ({search.iterations} "
-              f"iterations, {search.evaluations} evaluations, stop: {search.stop})", file=sys.stderr)
+              f"iterations, {search.evaluations} evaluations, stop: {search.stop}, largest gradient entry "
+              f"{search.gradient:.3g})", file=sys.stderr)
         write()
     close_env(parts.env)
 

@@ -2,6 +2,7 @@
 learning trials and trials to 90% success, for every method on both constrained tasks.
 
     python benchmarks/safe_exploration.py --seeds 0 1 2 3 4 --out benchmarks/out/safe_exploration threads=1
+    (overrides last, after an option that takes one value: ``--seeds`` would take them as seeds)
     python benchmarks/safe_exploration.py --tasks cartpole --methods GP-MPC-Var PETS-CC --seeds 0
 
 Methods (each a config of ``configs/`` and its overrides, ``METHODS``): PILCO with the
@@ -37,8 +38,6 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from first_success import read_rows, train  # noqa: E402
 
-from pets.config import load_config  # noqa: E402
-
 TASKS = {"cartpole": "cartpole_pilco_wall", "double_pendulum": "double_pendulum_safe"}
 METHODS: dict[str, dict[str, tuple[str, tuple[str, ...]]]] = {
     "cartpole": {
@@ -71,11 +70,12 @@ PUBLISHED: dict[tuple[str, str], tuple[str, str]] = {
 SUCCESS_FRACTION = 0.9
 
 
-def run_summary(run_dir: Path, random_trials: int) -> dict:
-    """One run's per-trial violations, successes and returns, the random trials apart."""
+def run_summary(run_dir: Path) -> dict:
+    """One run's per-trial violations, successes and returns, the random trials apart (the
+    trainer numbers them ``1 - random_trials .. 0``, the learning trials from 1)."""
     rows = read_rows(run_dir)
-    learning = [row for row in rows if row["trial"] >= random_trials]
-    random = [row for row in rows if row["trial"] < random_trials]
+    learning = [row for row in rows if row["trial"] >= 1]
+    random = [row for row in rows if row["trial"] < 1]
     return {
         "run_dir": str(run_dir),
         "random_violations": int(sum(bool(row.get("eval/violation")) for row in random)),
@@ -162,8 +162,7 @@ def main() -> None:
                 config, extra = METHODS[task][method]
                 overrides = [*extra, *args.overrides]
                 run_dir = train(str(ROOT / config), seed, args.out / "runs" / task / method / f"seed{seed}", overrides)
-                random_trials = load_config(run_dir / "config.yaml", []).random_trials
-                results.setdefault(task, {}).setdefault(method, []).append(run_summary(run_dir, random_trials))
+                results.setdefault(task, {}).setdefault(method, []).append(run_summary(run_dir))
                 summaries.setdefault(task, {})[method] = method_summary(results[task][method])
                 args.out.mkdir(parents=True, exist_ok=True)
                 (args.out / "results.json").write_text(json.dumps(

@@ -109,3 +109,6 @@ def test_safe_variant_start_distribution_matches_the_env_resets():
     mean, std = (np.array(v) for v in task.start_distribution)
     np.testing.assert_allclose(starts.mean(0), mean, atol=0.015)
     np.testing.assert_allclose(starts.std(0), std, rtol=0.06)
+    covariance = np.array(task.start_covariance)
+    np.testing.assert_allclose(np.diag(covariance), std**2)
+    np.testing.assert_allclose(np.cov(starts.T), covariance, atol=0.0015)  # the correlations too

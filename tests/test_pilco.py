@@ -299,7 +299,26 @@ def test_policy_search_says_whether_it_used_its_budget():
     with torch.no_grad():
         policy.weight.copy_(torch.tensor([[-1.2, 1.0]]))
     full = optimize_policy(policy, rosenbrock, iterations=500)
-    assert full.stop == "converged" and full.iterations < 500 and full.value < 1e-8
+    assert full.stop == "converged" and full.iterations < 500 and full.value < 1e-8 and full.gradient < 1e-3
+    # A bowl with noise of 1e-3 on it: the search stops early, the gradient still 1e4 times that
+    # of the same bowl without the noise (where it stops at the minimum).
+    def bowl(noise: float):
+        def cost():
+            a, b = policy.weight[0]
+            return torch.cosh(a - 3) + torch.cosh(2 * (b - 3)) + noise * torch.frac(1e7 * (a + 2 * b) + 0.5).detach()
+        return cost
+
+    found = {}
+    for noise in (0.0, 1e-3):
+        with torch.no_grad():
+            policy.weight.copy_(torch.tensor([[0.5, 0.5]]))
+        found[noise] = optimize_policy(policy, bowl(noise), iterations=200)
+    assert found[0.0].stop == found[1e-3].stop == "converged"
+    assert found[0.0].gradient < 1e-4 and found[1e-3].gradient > 1e-2, found
+    with torch.no_grad():
+        policy.weight.copy_(torch.tensor([[5.0, 1.0]]))
+    nowhere = optimize_policy(policy, lambda: torch.log(-policy.weight[0, 0]), iterations=10)  # NaN at the start
+    assert nowhere.stop == "rejected start" and policy.weight[0].tolist() == [5.0, 1.0]
 
 
 def test_a_pilco_run_repeats_itself_given_its_seed(tmp_path):

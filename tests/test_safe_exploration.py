@@ -10,17 +10,18 @@ from safe_exploration import METHODS, ROOT, TASKS, method_summary, run_summary, 
 from pets.config import load_config  # noqa: E402
 
 
-def _run(directory: Path, violations: list[int], successes: list[int]) -> Path:
+def _run(directory: Path, violations: list[int], successes: list[int], random_trials: int = 1) -> Path:
+    """A run's trials.jsonl as the trainer writes it: random trials numbered 1 - R .. 0."""
     directory.mkdir(parents=True)
-    rows = [{"trial": t, "eval/return": -30.0 + t, "eval/violation": v, "eval/success": s, "time/trial_s": 10.0}
-            for t, (v, s) in enumerate(zip(violations, successes))]
+    rows = [{"trial": t + 1 - random_trials, "eval/return": -30.0 + t, "eval/violation": v, "eval/success": s,
+             "time/trial_s": 10.0} for t, (v, s) in enumerate(zip(violations, successes))]
     (directory / "trials.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
     return directory
 
 
 def test_violations_of_the_random_trial_are_apart_and_90_percent_needs_nine_in_ten(tmp_path):
     # Trial 0 random (a violation there is not counted in the table), then 4 learning trials.
-    runs = [run_summary(_run(tmp_path / f"s{k}", v, s), random_trials=1) for k, (v, s) in enumerate([
+    runs = [run_summary(_run(tmp_path / f"s{k}", v, s)) for k, (v, s) in enumerate([
         ([1, 0, 1, 0, 0], [0, 0, 0, 1, 1]),
         ([1, 1, 0, 0, 0], [0, 0, 1, 1, 1]),
         ([0, 0, 0, 0, 0], [0, 0, 1, 0, 1]),
@@ -34,9 +35,14 @@ def test_violations_of_the_random_trial_are_apart_and_90_percent_needs_nine_in_t
         {"cartpole": {"GP-MPC-Var": summary}})  # the published figure beside ours
 
 
+def test_two_random_trials_are_both_kept_apart(tmp_path):
+    run = run_summary(_run(tmp_path / "r2", [1, 1, 0, 1], [0, 0, 1, 1], random_trials=2))
+    assert run["random_violations"] == 2 and run["violation"] == [False, True] and run["success"] == [True, True]
+
+
 def test_a_seed_with_fewer_trials_so_far_bounds_the_trials_counted(tmp_path):
-    runs = [run_summary(_run(tmp_path / "long", [0, 1, 1, 1], [0, 1, 1, 1]), 1),
-            run_summary(_run(tmp_path / "short", [0, 0], [0, 1]), 1)]
+    runs = [run_summary(_run(tmp_path / "long", [0, 1, 1, 1], [0, 1, 1, 1])),
+            run_summary(_run(tmp_path / "short", [0, 0], [0, 1]))]
     summary = method_summary(runs)
     assert summary["trials"] == 1 and summary["violations"] == 1 and summary["trials_to_90"] == 1
 
@@ -54,3 +60,25 @@ def test_every_row_loads_and_runs_the_method_it_names():
                 assert cfg.controller == "pilco" and cfg.pilco.constraint_cost > 0
             else:
                 assert cfg.controller == "mpc" and cfg.planner.chance_constraint == (method == "PETS-CC")
+
+
+def test_a_stored_run_of_another_method_is_refused_and_a_resumed_one_gets_the_overrides(tmp_path, monkeypatch):
+    import first_success
+    import pytest
+
+    from pets.config import ConfigError, to_yaml
+
+    config, overrides = METHODS["cartpole"]["GP-MPC-Var"]
+    runs = tmp_path / "runs"
+    stored = runs / "run0"
+    (stored / "checkpoints").mkdir(parents=True)
+    (stored / "checkpoints" / "trial_0001.pt").write_bytes(b"")
+    (stored / "trials.jsonl").write_text('{"trial": 0}\n{"trial": 1}\n')
+    (stored / "config.yaml").write_text(to_yaml(load_config(ROOT / config, ["seed=0", *overrides, "threads=1"])))
+    commands = []
+    monkeypatch.setattr(first_success.subprocess, "run", lambda command, **_: commands.append(command))
+    with pytest.raises(ConfigError, match="gp_mpc.variant"):
+        first_success.train(str(ROOT / config), 0, runs, ["gp_mpc.variant=mean", "threads=1"])
+    assert not commands
+    first_success.train(str(ROOT / config), 0, runs, [*overrides, "threads=2", "trials=12"])
+    assert commands[0][2:] == ["--resume", str(stored), "progress=false", *overrides, "threads=2", "trials=12"]

@@ -55,8 +55,9 @@ def test_fitc_matches_its_dense_formulas():
 
 def test_fitc_with_every_input_inducing_is_the_exact_gp(monkeypatch):
     """The identity holds for FITC's formulas without the fixed jitter on K_mm; with it (1e-6 of
-    the signal variance), the answer moves by about that fraction times K_mm's conditioning
-    (50 points at lengthscale 0.5 in the unit square: nearly singular), and no further."""
+    the signal variance) the answer moves a little (here 8e-5 in the mean, 6e-6 in the
+    variance: 50 points at lengthscale 0.5 in the unit square make K_mm nearly singular), and
+    no further than the tolerances below."""
     import pets.models.sparse_gp as sparse_gp
 
     X, Y, params, g = data(1, n=50)

@@ -143,3 +143,15 @@ def test_pilco_cartpole_observations_carry_the_reference_sensor_noise():
     obs, _ = quiet.reset(seed=0)
     np.testing.assert_array_equal(obs, np.concatenate([quiet.unwrapped.data.qpos, quiet.unwrapped.data.qvel]))
     env.close(), quiet.close()
+
+
+def test_a_start_covariance_must_agree_with_the_start_stds():
+    import pytest
+
+    from pets.tasks import Task
+
+    with pytest.raises(ValueError, match="diagonal"):
+        Task(name="x", env_id="unused", reward_fn=None, start_distribution=((0.0,), (0.1,)), start_covariance=((0.02,),))
+    with pytest.raises(ValueError, match="needs start_distribution"):
+        Task(name="x", env_id="unused", reward_fn=None, start_covariance=((0.01,),))
+    Task(name="x", env_id="unused", reward_fn=None, start_distribution=((0.0,), (0.1,)), start_covariance=((0.01,),))

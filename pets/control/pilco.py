@@ -197,13 +197,18 @@ class SearchResult(NamedTuple):
     value: float
     """The objective at the parameters the policy ends at (the best evaluated)."""
     iterations: int
-    """L-BFGS iterations taken."""
+    """L-BFGS iterations begun (as torch counts them)."""
     evaluations: int
-    """Evaluations of the objective with its gradient (line-search trials included)."""
+    """Evaluations of the objective (line-search trials included)."""
     stop: str
-    """Why it stopped: ``iterations`` or ``evaluations`` (its budget), ``converged`` (the
-    gradient or the change in cost fell under L-BFGS's tolerances), ``line search`` (the line
-    search broke down; the best point seen is kept)."""
+    """Why it stopped: ``iterations`` or ``evaluations`` (its budget); ``converged`` (before the
+    budget, on L-BFGS's tolerances: a small gradient, step or change in cost, or no descent
+    direction; at a minimum, or where the cost's rounding noise is as large as what a step
+    gains, and then ``gradient`` stays large); ``line search`` (torch's line search broke
+    down); ``rejected start`` (the cost is not finite, or its solve fails, at the start: the
+    policy is left as it was)."""
+    gradient: float
+    """The gradient's largest entry (absolute) at the point the policy ends at."""
 
 
 def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], iterations: int = 50) -> SearchResult:
@@ -217,7 +222,8 @@ def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], it
     parameters = list(policy.parameters())
     max_eval = 3 * iterations
     optimizer = torch.optim.LBFGS(parameters, max_iter=iterations, max_eval=max_eval, line_search_fn="strong_wolfe")
-    best = {"value": math.inf, "parameters": [p.detach().clone() for p in parameters]}
+    best = {"value": math.inf, "parameters": [p.detach().clone() for p in parameters], "gradient": math.inf}
+    evaluations = 0
 
     def rejected() -> Tensor:
         for p in parameters:
@@ -225,6 +231,8 @@ def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], it
         return torch.tensor(1e10, dtype=torch.float64)
 
     def closure() -> Tensor:
+        nonlocal evaluations
+        evaluations += 1
         optimizer.zero_grad()
         try:
             value = objective()
@@ -234,7 +242,8 @@ def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], it
         except torch.linalg.LinAlgError:
             return rejected()
         if value.item() < best["value"]:
-            best["value"], best["parameters"] = value.item(), [p.detach().clone() for p in parameters]
+            gradient = max(float(p.grad.abs().max()) for p in parameters if p.grad is not None)
+            best.update(value=value.item(), parameters=[p.detach().clone() for p in parameters], gradient=gradient)
         return value
 
     stop = None
@@ -242,14 +251,15 @@ def optimize_policy(policy: torch.nn.Module, objective: Callable[[], Tensor], it
         optimizer.step(closure)
     except (IndexError, RuntimeError):  # a broken-down line search: keep the best point seen
         stop = "line search"
-    state = optimizer.state[parameters[0]]
-    taken, evaluations = int(state.get("n_iter", 0)), int(state.get("func_evals", 0))
-    if stop is None:
-        stop = "iterations" if taken >= iterations else "evaluations" if evaluations >= max_eval else "converged"
+    taken = int(optimizer.state[parameters[0]].get("n_iter", 0))
     with torch.no_grad():
         for parameter, kept in zip(parameters, best["parameters"]):
             parameter.copy_(kept)
-        return SearchResult(float(objective()), taken, evaluations, stop)
+        if not math.isfinite(best["value"]):
+            return SearchResult(math.nan, taken, evaluations, "rejected start", math.nan)
+        if stop is None:
+            stop = "iterations" if taken >= iterations else "evaluations" if evaluations >= max_eval else "converged"
+        return SearchResult(float(objective()), taken, evaluations, stop, best["gradient"])
 
 
 class Prediction(NamedTuple):
@@ -310,10 +320,12 @@ class PILCOAgent:
         pass
 
     def start_distribution(self, data) -> Gaussian:
-        """The task's own start distribution where it declares one, else ``N(mean of the trials'
-        first observations, start_std^2 I)``."""
+        """The task's own start distribution where it declares one (with its full covariance
+        where it has one), else ``N(mean of the trials' first observations, start_std^2 I)``."""
         if self.task.start_distribution is not None:
             mean, std = (torch.tensor(v, dtype=torch.float64) for v in self.task.start_distribution)
+            if self.task.start_covariance is not None:
+                return Gaussian(mean, torch.tensor(self.task.start_covariance, dtype=torch.float64))
             return Gaussian(mean, torch.diag(std**2))
         starts = torch.as_tensor(data.obs[:: self.horizon], dtype=torch.float64)  # trials of fixed length
         return Gaussian(starts.mean(0), self.cfg.start_std**2 * torch.eye(starts.shape[1], dtype=torch.float64))
@@ -351,12 +363,14 @@ class PILCOAgent:
                 torch.stack([s.mean for s in states]).numpy(),
                 torch.stack([s.cov.diagonal().clamp_min(0).sqrt() for s in states]).numpy(),
                 torch.stack([self.cost(s) for s in states[1:]]).numpy())
-        # The search from the policy the last trial ran: how much of its budget it used, and
-        # whether it stopped before it (converged, or a broken-down line search).
+        # The search from the policy the last trial ran: how much of its budget it used, whether
+        # it stopped before it, and the gradient where it ended (large after an early stop: the
+        # cost's rounding noise, not a minimum, stopped it).
         return {"pilco/predicted_cost_before": before, "pilco/predicted_cost": best,
                 "pilco/search_iterations": float(search.iterations),
                 "pilco/search_evaluations": float(search.evaluations),
-                "pilco/search_stopped_early": float(search.stop in ("converged", "line search"))}
+                "pilco/search_stopped_early": float(search.stop not in ("iterations", "evaluations")),
+                "pilco/search_gradient": search.gradient}
 
     def episode_report(self, observed: np.ndarray) -> tuple[dict[str, float], dict[str, Any]]:
         """After a trial: its observed states ``[steps + 1, D]`` against the prediction made

@@ -50,7 +50,7 @@ def _fitc_factors(params: GPParameters, inducing: Tensor, inputs: Tensor, max_tr
 def fitc_negative_log_marginal_likelihood(params: GPParameters, inducing: Tensor, inputs: Tensor,
                                           targets: Tensor) -> Tensor:
     """``[E]``: -log N(y_a | 0, Q_nn + Lambda) per output; inputs ``[n, D]``, inducing ``[m, D]``,
-    targets ``[n, E]``. With ``inducing = inputs`` it is the exact GP's."""
+    targets ``[n, E]``. With ``inducing = inputs`` it is the exact GP's, up to ``INDUCING_JITTER``."""
     _, V, lam, A_chol, _ = _fitc_factors(params, inducing, inputs)
     y = targets.T  # [E, n]
     # Woodbury: y^T (Q + Lambda)^-1 y = y^T Lambda^-1 y - |A_chol^-1 V Lambda^-1 y|^2.

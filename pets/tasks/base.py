@@ -43,6 +43,9 @@ class Task:
     start_distribution: tuple[tuple[float, ...], tuple[float, ...]] | None = None
     """The env's start state as (mean, std) per observation entry, where it is known (PILCO's
     policy search starts from it); None: estimated from the trials' first observations."""
+    start_covariance: tuple[tuple[float, ...], ...] | None = None
+    """The start state's full covariance ``[obs_dim, obs_dim]`` where its entries are correlated
+    (its diagonal: ``start_distribution``'s stds squared); None: independent entries."""
     positions: tuple[int, ...] = ()
     """Observation entries that are generalised positions ``q`` (m or rad), for models with
     mechanical structure (``pets.models.vin``); empty: the task declares none."""
@@ -67,6 +70,14 @@ class Task:
 
     def __post_init__(self):
         check_constraints(self.constraints)
+        if self.start_covariance is not None:
+            if self.start_distribution is None:
+                raise ValueError(f"task {self.name}: start_covariance needs start_distribution (its mean and stds)")
+            covariance = torch.tensor(self.start_covariance, dtype=torch.float64)
+            std = torch.tensor(self.start_distribution[1], dtype=torch.float64)
+            if covariance.shape != (len(std), len(std)) or not torch.allclose(covariance.diagonal(), std**2):
+                raise ValueError(f"task {self.name}: start_covariance must be [{len(std)}, {len(std)}] with the "
+                                 "stds of start_distribution squared on its diagonal")
 
     def violation(self, obs: Tensor) -> Tensor:
         """How far ``obs [..., obs_dim]`` lies outside the constraints ``[...]`` (0 inside)."""

@@ -129,8 +129,8 @@ TASKS: dict[str, Task] = {
     # The safe-exploration double pendulum: the inner link's angle limited (crossing it ends the
     # trial), observed in absolute angles (AbsoluteAngles) so that PILCO and GP-MPC have their
     # closed-form cost. The start: the env's N(0, 0.1^2) per entry in its own (relative)
-    # coordinates, so phi2 and phi2_dot have std 0.1 sqrt 2; the task's diagonal start
-    # distribution leaves out their correlation of 1/sqrt 2 with theta1 and theta1_dot.
+    # coordinates, so phi2 = theta1 + theta2 has variance 0.02 and covariance 0.01 with theta1
+    # (and alike for the velocities).
     "double_pendulum_safe": Task(
         name="double_pendulum_safe", env_id=DOUBLE_PENDULUM_ID, reward_fn=double_pendulum_absolute_reward,
         termination_fn=violation_termination(DOUBLE_PENDULUM_CONSTRAINTS),
@@ -138,6 +138,8 @@ TASKS: dict[str, Task] = {
         env_kwargs={"angle_limit": DOUBLE_PENDULUM_ANGLE_LIMIT}, wrappers=(AbsoluteAngles,),
         saturating_cost=_double_pendulum_tip_cost(),
         start_distribution=((0.0,) * 4, (0.1, 0.1 * math.sqrt(2), 0.1, 0.1 * math.sqrt(2))),
+        start_covariance=((0.01, 0.01, 0.0, 0.0), (0.01, 0.02, 0.0, 0.0), (0.0, 0.0, 0.01, 0.01),
+                          (0.0, 0.0, 0.01, 0.02)),
         constraints=DOUBLE_PENDULUM_CONSTRAINTS, reward_after_termination=-1.0,
     ),
 }
