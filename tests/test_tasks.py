@@ -151,7 +151,8 @@ def test_a_start_covariance_must_agree_with_the_start_stds():
     from pets.tasks import Task
 
     with pytest.raises(ValueError, match="diagonal"):
-        Task(name="x", env_id="unused", reward_fn=None, start_distribution=((0.0,), (0.1,)), start_covariance=((0.02,),))
+        Task(name="x", env_id="unused", reward_fn=None, start_distribution=((0.0,), (0.1,)),
+             start_covariance=((0.02,),))
     with pytest.raises(ValueError, match="needs start_distribution"):
         Task(name="x", env_id="unused", reward_fn=None, start_covariance=((0.01,),))
     Task(name="x", env_id="unused", reward_fn=None, start_distribution=((0.0,), (0.1,)), start_covariance=((0.01,),))
