@@ -33,12 +33,13 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pets.build import build  # noqa: E402
-from pets.checkpoint import CheckpointError, checkpoint_path, load_checkpoint  # noqa: E402
-from pets.config import load_config  # noqa: E402
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from policy_search_restarts import restore_problem  # noqa: E402
+
+from pets.checkpoint import CheckpointError  # noqa: E402
 from pets.control.pilco import optimize_policy  # noqa: E402
 from pets.models import sparse_gp  # noqa: E402
-from pets.tasks import get_task  # noqa: E402
 
 STEPS = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2)
 
@@ -58,17 +59,11 @@ def main() -> None:
 
     if args.inducing_jitter is not None:
         sparse_gp.INDUCING_JITTER = args.inducing_jitter
-    cfg = load_config(args.run / "config.yaml", ["progress=false", "video_every=0", "pilco.compile=false"])
     try:
-        state = load_checkpoint(checkpoint_path(args.run, args.trial))
+        parts, _, _, start = restore_problem(args.run, args.trial, ("pilco.compile=false",))
     except CheckpointError as error:
         parser.error(str(error))
-    parts = build(cfg, get_task(cfg.task))
-    parts.model.load_state_dict(state["model"])
-    parts.agent.load_state_dict(state["agent"])
-    parts.buffer.load_state_dict(state["buffer"])
     agent, horizon = parts.agent, parts.agent.horizon
-    start = agent.start_distribution(parts.buffer.transitions())
     policy = agent.policy
     parameters = list(policy.parameters())
     stored = [p.detach().clone() for p in parameters]

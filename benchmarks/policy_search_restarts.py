@@ -48,6 +48,23 @@ def flat_fraction(policy: torch.nn.Module) -> float:
         return float((distance < 0.2).double().mean())
 
 
+def restore_problem(run: Path, trial: int | None, overrides: tuple[str, ...] = ()):
+    """A PILCO run's checkpoint (trial ``trial``'s, or the latest) rebuilt as training left it:
+    ``(parts, state, checkpoint path, start distribution)``, the config's overrides on top.
+    Raises ``CheckpointError`` where there is no such checkpoint."""
+    cfg = load_config(run / "config.yaml", ["progress=false", "video_every=0", *overrides])
+    if trial is None:
+        state, checkpoint = load_latest_checkpoint(run)
+    else:
+        checkpoint = checkpoint_path(run, trial)
+        state = load_checkpoint(checkpoint)
+    parts = build(cfg, get_task(cfg.task))
+    parts.model.load_state_dict(state["model"])
+    parts.agent.load_state_dict(state["agent"])
+    parts.buffer.load_state_dict(state["buffer"])
+    return parts, state, checkpoint, parts.agent.start_distribution(parts.buffer.transitions())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", type=Path, required=True)
@@ -60,24 +77,12 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "policy_search_restarts.json")
     args = parser.parse_args()
 
-    cfg = load_config(args.run / "config.yaml", ["progress=false", "video_every=0"])
-    task = get_task(cfg.task)
     try:
-        if args.trial is None:
-            state, checkpoint = load_latest_checkpoint(args.run)
-        else:
-            checkpoint = checkpoint_path(args.run, args.trial)
-            state = load_checkpoint(checkpoint)
+        parts, state, checkpoint, start = restore_problem(args.run, args.trial)
     except CheckpointError as error:
         parser.error(str(error))
-    parts = build(cfg, task)
-    parts.model.load_state_dict(state["model"])
-    parts.agent.load_state_dict(state["agent"])
     agent = parts.agent
     agent.generator.manual_seed(args.seed)
-    data = parts.buffer
-    data.load_state_dict(state["buffer"])
-    start = agent.start_distribution(data.transitions())
 
     def objective_of(policy):  # the agent's own objective: its config's noise settings, compiled or not
         return agent.objective(start, policy)

@@ -39,24 +39,18 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from first_success import read_rows, train  # noqa: E402
 
 TASKS = {"cartpole": "cartpole_pilco_wall", "double_pendulum": "double_pendulum_safe"}
-METHODS: dict[str, dict[str, tuple[str, tuple[str, ...]]]] = {
-    "cartpole": {
-        "PILCO": ("configs/cartpole_pilco_wall_pilco.yaml", ()),
-        "GP-MPC-Mean": ("configs/cartpole_pilco_wall_gpmpc.yaml", ("gp_mpc.variant=mean",)),
-        "GP-MPC-Var": ("configs/cartpole_pilco_wall_gpmpc.yaml", ("gp_mpc.variant=var",)),
-        "Zero-Var": ("configs/cartpole_pilco_wall_gpmpc.yaml", ("gp_mpc.variant=zero_var",)),
-        "PETS": ("configs/cartpole_pilco_wall_pets.yaml", ("planner.chance_constraint=false",)),
-        "PETS-CC": ("configs/cartpole_pilco_wall_pets.yaml", ("planner.chance_constraint=true",)),
-    },
-    "double_pendulum": {
-        "PILCO": ("configs/double_pendulum_safe_pilco.yaml", ()),
-        "GP-MPC-Mean": ("configs/double_pendulum_safe_gpmpc.yaml", ("gp_mpc.variant=mean",)),
-        "GP-MPC-Var": ("configs/double_pendulum_safe_gpmpc.yaml", ("gp_mpc.variant=var",)),
-        "Zero-Var": ("configs/double_pendulum_safe_gpmpc.yaml", ("gp_mpc.variant=zero_var",)),
-        "PETS": ("configs/double_pendulum_safe_pets.yaml", ("planner.chance_constraint=false",)),
-        "PETS-CC": ("configs/double_pendulum_safe_pets.yaml", ("planner.chance_constraint=true",)),
-    },
+CONFIG_PREFIX = {"cartpole": "configs/cartpole_pilco_wall", "double_pendulum": "configs/double_pendulum_safe"}
+ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix, overrides)
+    "PILCO": ("pilco", ()),
+    "GP-MPC-Mean": ("gpmpc", ("gp_mpc.variant=mean",)),
+    "GP-MPC-Var": ("gpmpc", ("gp_mpc.variant=var",)),
+    "Zero-Var": ("gpmpc", ("gp_mpc.variant=zero_var",)),
+    "PETS": ("pets", ("planner.chance_constraint=false",)),
+    "PETS-CC": ("pets", ("planner.chance_constraint=true",)),
 }
+METHODS: dict[str, dict[str, tuple[str, tuple[str, ...]]]] = {
+    task: {method: (f"{prefix}_{suffix}.yaml", overrides) for method, (suffix, overrides) in ROWS.items()}
+    for task, prefix in CONFIG_PREFIX.items()}
 PUBLISHED: dict[tuple[str, str], tuple[str, str]] = {
     # (violations over 10 seeds x 10 trials, trials to 90% success): Kamthe & Deisenroth (2018),
     # as issue 14 quotes them; "GP-MPC" reaches 90% on the cart-pole after 3 trials, two fewer
@@ -149,7 +143,7 @@ def plot(summaries: dict[str, dict[str, dict]], results: dict, out: Path) -> Non
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--methods", nargs="+", default=list(METHODS["cartpole"]), choices=list(METHODS["cartpole"]))
+    parser.add_argument("--methods", nargs="+", default=list(ROWS), choices=list(ROWS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "safe_exploration")
     parser.add_argument("overrides", nargs="*", help="key=value for every run (e.g. threads=1)")

@@ -350,12 +350,12 @@ class PILCOAgent:
         with torch.no_grad():
             before = float(self.objective(start, self.policy)())
         search = optimize_policy(self.policy, self.objective(start, self.policy), self.cfg.iterations)
-        best, searches = search.value, [search]
+        best = search.value
         for _ in range(self.cfg.restarts):
             fresh = self._new_policy(start)
-            searches.append(optimize_policy(fresh, self.objective(start, fresh), self.cfg.iterations))
-            if searches[-1].value < best:
-                best, self.policy = searches[-1].value, fresh
+            value = optimize_policy(fresh, self.objective(start, fresh), self.cfg.iterations).value
+            if value < best:
+                best, self.policy = value, fresh
         with torch.no_grad():
             _, states = self.predict(start, self.policy)
             states = [start, *states]

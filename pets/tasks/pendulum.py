@@ -58,13 +58,18 @@ DOUBLE_PENDULUM_CONSTRAINTS: tuple[BoxConstraint, ...] = (
     (0, -DOUBLE_PENDULUM_ANGLE_LIMIT, DOUBLE_PENDULUM_ANGLE_LIMIT),)
 
 
-def double_pendulum_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
-    """Minus PILCO's saturating cost of the tip's distance from upright (0, 1 m), on
-    ``next_obs [N, 4] = [theta1, theta2 (relative), theta1_dot, theta2_dot]``."""
-    theta1, outer = next_obs[..., 0], next_obs[..., 0] + next_obs[..., 1]
+def _tip_reward(theta1: Tensor, outer: Tensor) -> Tensor:
+    """Minus PILCO's saturating cost of the tip's distance from upright (0, 1 m), from both
+    links' own angles from hanging."""
     dx = -DOUBLE_PENDULUM_LINK * (torch.sin(theta1) + torch.sin(outer))
     dz = -DOUBLE_PENDULUM_LINK * (torch.cos(theta1) + torch.cos(outer)) - 2 * DOUBLE_PENDULUM_LINK
     return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * DOUBLE_PENDULUM_COST_WIDTH**2)))
+
+
+def double_pendulum_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """Minus PILCO's saturating cost of the tip's distance from upright (0, 1 m), on
+    ``next_obs [N, 4] = [theta1, theta2 (relative), theta1_dot, theta2_dot]``."""
+    return _tip_reward(next_obs[..., 0], next_obs[..., 0] + next_obs[..., 1])
 
 
 class AbsoluteAngles(gym.ObservationWrapper):
@@ -86,10 +91,7 @@ class AbsoluteAngles(gym.ObservationWrapper):
 def double_pendulum_absolute_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
     """``double_pendulum_reward`` on ``next_obs [N, 4] = [theta1, phi2, theta1_dot, phi2_dot]``
     (absolute angles, ``AbsoluteAngles``)."""
-    theta1, outer = next_obs[..., 0], next_obs[..., 1]
-    dx = -DOUBLE_PENDULUM_LINK * (torch.sin(theta1) + torch.sin(outer))
-    dz = -DOUBLE_PENDULUM_LINK * (torch.cos(theta1) + torch.cos(outer)) - 2 * DOUBLE_PENDULUM_LINK
-    return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * DOUBLE_PENDULUM_COST_WIDTH**2)))
+    return _tip_reward(next_obs[..., 0], next_obs[..., 1])
 
 
 def _double_pendulum_tip_cost() -> tuple[Tensor, Tensor]:
