@@ -26,6 +26,7 @@ def _moved(override: str) -> str:
         key = "planner.icem." + key[len("planner."):]
     return f"{key}={value}"
 PRECISIONS = ("float32", "bfloat16", "auto")
+INFEASIBLE_ORDERS = ("safe_steps", "probability")
 
 
 class ConfigError(ValueError):
@@ -163,6 +164,11 @@ class PlannerConfig:
     after every feasible one. Needs a task with constraints (e.g. cartpole_pilco_wall)."""
     delta: float = 0.05
     """The violation probability a feasible candidate may have (planner.chance_constraint)."""
+    infeasible_order: str = "safe_steps"
+    """How infeasible candidates rank among themselves (planner.chance_constraint; feasible ones
+    rank first either way): ``safe_steps``, by the number of steps over which their violation
+    probability stays within ``delta`` (later violations first), then by violation probability;
+    ``probability``, by the violation probability over the whole horizon alone. Ties by return."""
     icem: ICEMConfig = field(default_factory=ICEMConfig)
     """Keys of planner.optimizer=icem only."""
     mppi: MPPIConfig = field(default_factory=MPPIConfig)
@@ -351,6 +357,8 @@ def validate(cfg: Config) -> Config:
     _check(0.0 <= p.icem.keep_elites <= 1.0, "planner.icem.keep_elites", "must be in [0, 1]")
     _check(p.min_std >= 0.0, "planner.min_std", "must be non-negative")
     _check(0.0 <= p.delta < 1.0, "planner.delta", f"must be in [0, 1), got {p.delta}")
+    _check(p.infeasible_order in INFEASIBLE_ORDERS, "planner.infeasible_order",
+           f"must be one of {INFEASIBLE_ORDERS}, got {p.infeasible_order!r}")
     if p.chance_constraint:
         from pets.tasks import TASKS
 

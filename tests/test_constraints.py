@@ -50,6 +50,9 @@ def test_a_particle_violates_exactly_when_its_trajectory_crosses(mode):
     outcome = rollout_outcomes(constant_model().planning_view(), WALL_AT_25, torch.zeros(1), torch.zeros(400, 3, 1),
                                mode=mode, particles=1, generator=torch.Generator().manual_seed(0), violations=True)
     torch.testing.assert_close(outcome.violation, (outcome.returns > 25).float())
+    if mode in ("ts_inf", "expectation"):  # one speed per trajectory (return / 3): by step, crossed once k * speed > 25
+        expected = [[float((step + 1) * r / 3 > 25) for step in range(3)] for r in outcome.returns.tolist()]
+        assert outcome.violation_by_step.tolist() == expected
     if mode == "ts_inf":  # a quarter of the particles ride member 0 (3 after 3 steps): safe
         assert outcome.violation.mean().item() == 0.75
 
@@ -99,6 +102,23 @@ def test_horizon_violation_probability_matches_monte_carlo():
     assert abs(outcome.violation.mean().item() - expected) < 0.012  # 4 std of 20000 draws
 
 
+@pytest.mark.parametrize("mode", ["ts_inf", "ts1", "ds"])
+def test_violation_probability_up_to_each_step_matches_monte_carlo(mode):
+    """The same walk: P(left [-1, 0.8] by step t) for every t against numpy's walks; the last
+    step's is the whole horizon's, and the probabilities never decrease along the horizon."""
+    task = Task("band", "none", step_reward, constraints=((0, -1.0, 0.8),))
+    outcome = rollout_outcomes(noisy_walk().planning_view(), task, torch.zeros(1), torch.zeros(40, 4, 1),
+                               mode=mode, particles=500, generator=torch.Generator().manual_seed(2),
+                               violations=True)
+    walks = np.cumsum(np.random.default_rng(1).normal(0.0, 0.5, size=(200_000, 4)), axis=1)
+    expected = np.maximum.accumulate((walks > 0.8) | (walks < -1.0), axis=1).mean(0)  # [0.05, 0.20, 0.33, 0.43]
+    by_step = outcome.violation_by_step
+    assert by_step.shape == (40, 4)
+    assert np.abs(by_step.mean(0).numpy() - expected).max() < 0.012  # 4 std of 20000 draws
+    torch.testing.assert_close(by_step[:, -1], outcome.violation)
+    assert (by_step.diff(dim=1) >= 0).all()
+
+
 def test_violations_after_the_termination_do_not_count_and_the_rest_costs():
     """Terminated at step 2 (state 2), the state goes on to 5; the bound 3 is crossed only after
     the end. Each step after the end counts reward_after_termination."""
@@ -106,10 +126,11 @@ def test_violations_after_the_termination_do_not_count_and_the_rest_costs():
                 constraints=((0, None, 3.0),), reward_after_termination=-7.0)
     states = torch.arange(6.0).view(6, 1, 1)  # [horizon + 1, batch, obs]
     returns, violated = trajectory_outcomes(task, states, torch.zeros(5, 1, 1), violations=True)
-    assert returns.item() == 1 + 1 - 7 * 3 and violated.item() == 0.0
+    assert returns.item() == 1 + 1 - 7 * 3 and violated.tolist() == [[0.0] * 5]
     returns, violated = trajectory_outcomes(Task("free", "none", step_reward, constraints=task.constraints),
                                             states, torch.zeros(5, 1, 1), violations=True)
-    assert returns.item() == 5 and violated.item() == 1.0
+    # Broken from state 4 (step 4) on, counted up to each step:
+    assert returns.item() == 5 and violated.tolist() == [[0.0, 0.0, 0.0, 1.0, 1.0]]
 
 
 def test_the_unconstrained_path_counts_nothing():
@@ -140,6 +161,31 @@ def test_scores_order_feasible_by_return_then_infeasible_by_violation():
     # Absolute scores: a lone infeasible candidate still ranks below a feasible one of another batch.
     lone = feasibility_first_scores(torch.tensor([1e6]), torch.tensor([0.5]), 0.25)
     assert lone.item() < feasibility_first_scores(torch.tensor([-1e6]), torch.tensor([0.0]), 0.25).item()
+
+
+def test_scores_order_infeasible_by_safe_steps_then_probability():
+    """Given the probability up to each step, infeasible candidates rank by how many steps stay
+    within delta (more first), then by the whole horizon's probability, then by return; the
+    feasible ones keep their return and rank first."""
+    generator = torch.Generator().manual_seed(3)
+    n, horizon, delta = 400, 6, 0.25
+    increments = torch.randint(0, 3, (n, horizon), generator=generator) / 10  # ties on purpose
+    by_step = torch.cumsum(increments, 1).clamp(max=1.0)
+    returns = torch.randn(n, generator=generator) * 10
+    scores = feasibility_first_scores(returns, by_step, delta)
+
+    def key(i):
+        total = by_step[i, -1].item()
+        if total <= delta:
+            return (0, 0, 0.0, -returns[i].item())
+        return (1, int((by_step[i] > delta).sum()), total, -returns[i].item())
+    expected = sorted(range(n), key=key)
+    got = torch.argsort(-scores, stable=True).tolist()
+    assert [key(i) for i in got] == [key(i) for i in expected]
+    assert 0 < int((by_step[:, -1] <= delta).sum()) < n  # both kinds present
+    # One column: the whole horizon's probability alone, as the 1-D form.
+    torch.testing.assert_close(feasibility_first_scores(returns, by_step[:, -1:], delta),
+                               feasibility_first_scores(returns, by_step[:, -1], delta))
 
 
 def test_scores_leave_an_all_feasible_batch_alone_and_keep_diverged_last():
@@ -192,6 +238,32 @@ def test_planner_prefers_the_safe_plan_under_a_chance_constraint(optimizer):
     # feasible sequences, so its mean keeps a margin from the wall (8.3 here; CEM 9.9, iCEM 10.3).
     assert safe_return > 8.0
     assert free_return > safe_return
+
+
+class DriftingPointMass(PointMass):
+    """``x' = x + a - 1.5``, a in [-1, 1]: every plan moves left, 0.5 to 2.5 a step."""
+
+    def distribution(self, obs, action):
+        return action - 1.5, None
+
+
+@pytest.mark.parametrize("optimizer", ["cem", "icem", "mppi"])
+def test_with_no_safe_plan_the_planner_puts_the_crossing_latest(optimizer):
+    """The wall at x >= -1.8 and the reward -x (leftward pays): no plan of 5 steps stays safe
+    (the slowest reaches -2.0 at step 4). Ranked by safe steps the planner takes one that keeps
+    at least the first 2 steps safe (3 at best: -0.5, -1.0, -1.5, a narrow target for 6
+    iterations); ranked by the horizon's probability alone (1 for every plan) the return
+    decides and it crosses at once."""
+    task = Task("leftward", "none", lambda o, a, n: -n[..., 0], constraints=((0, -1.8, None),))
+    positions = {}
+    for order in ("safe_steps", "probability"):
+        cfg = PlannerConfig(optimizer=optimizer, horizon=5, population=300, elites=30, iterations=6,
+                            propagation="ts_inf", particles=1, chance_constraint=True, infeasible_order=order)
+        agent = MPCAgent(DriftingPointMass(), task, cfg, np.array([-1.0]), np.array([1.0]),
+                         torch.Generator().manual_seed(0))
+        positions[order] = torch.cumsum(agent.plan(np.zeros(1))[:, 0] - 1.5, 0)
+    assert (positions["safe_steps"][:2] >= -1.8).all(), positions["safe_steps"]
+    assert positions["probability"][0] < -1.8, positions["probability"]
 
 
 class NoisyPointMass(PointMass):

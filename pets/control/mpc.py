@@ -92,7 +92,7 @@ class MPCAgent:
     def objective(self, obs: np.ndarray) -> Callable[[Tensor], Tensor]:
         """Scores candidate sequences ``[n, horizon, act_dim]`` from ``obs``: their mean return
         over particles propagated through the model (under a chance constraint, feasible
-        candidates keep it and infeasible ones rank below them, by violation probability)."""
+        candidates keep it and infeasible ones rank below them, ``cfg.infeasible_order``)."""
         state = torch.as_tensor(obs, dtype=torch.float32, device=self.model.device)
         view = self.model.planning_view(self.dtype)
         cfg = self.cfg
@@ -103,7 +103,8 @@ class MPCAgent:
                                        violations=cfg.chance_constraint)
             if outcome.violation is None:
                 return outcome.returns
-            return feasibility_first_scores(outcome.returns, outcome.violation, cfg.delta)
+            by = outcome.violation_by_step if cfg.infeasible_order == "safe_steps" else outcome.violation
+            return feasibility_first_scores(outcome.returns, by, cfg.delta)
         return objective
 
     def plan(self, obs: np.ndarray) -> Tensor:

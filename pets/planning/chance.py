@@ -5,9 +5,14 @@ constraint somewhere in the horizon is at most ``delta``; the probability is est
 propagation as the fraction of the candidate's particles that violated
 (``pets.planning.propagation.Outcome.violation``). The optimisers (CEM, iCEM, MPPI) see one
 score per candidate, so the order "every feasible candidate by return, then every infeasible
-one by violation probability, ties by return" is folded into that score: feasible candidates
-keep their return, so a batch without violations plans exactly as before; infeasible ones
-sit ``INFEASIBLE_OFFSET * (1 + violation)`` below their (clipped) return.
+one by how long it stays safe, then by violation probability, ties by return" is folded into
+that score: feasible candidates keep their return, so a batch without violations plans exactly
+as before; infeasible ones sit ``INFEASIBLE_OFFSET * (unsafe steps + violation)`` below their
+(clipped) return. "Unsafe steps": the steps of the horizon at which the probability of having
+broken the constraint so far is above ``delta``. When nothing is feasible (a model fitted on a
+few transitions sees every plan cross), the planner so takes the plan that puts the predicted
+crossing latest: MPC replans at every step, so the near steps are the ones it executes.
+``planner.infeasible_order=probability`` ranks by the whole horizon's probability alone.
 
 The scores are absolute, not relative to the batch, so that scores of different iterations
 compare (iCEM keeps the best candidate seen over its iterations), and float64, so that the
@@ -20,14 +25,14 @@ import torch
 from torch import Tensor
 
 INFEASIBLE_OFFSET = 1e12
-"""How far below its return an infeasible candidate is scored, per unit of (1 + violation
-probability). MPPI weights candidates by ``exp(score / temperature)``: beside a feasible
+"""How far below its return an infeasible candidate is scored, per unit of (unsafe steps +
+violation probability). MPPI weights candidates by ``exp(score / temperature)``: beside a feasible
 candidate an infeasible one weighs ``exp(-1e12 / temperature)``, i.e. nothing."""
 RETURN_BOUND = 1e8
 """Returns are clipped to +-this inside the infeasible scores: with an offset step of
 ``1e12 / particles`` per violating particle, the violation probability then decides the order
 for up to 5000 particles, the return only among equal probabilities. float64 resolves the
-return to ~1e-3 at the score's magnitude."""
+return to ~4e-3 at the score's magnitude for horizons up to 30."""
 
 
 def is_feasible(score: Tensor) -> Tensor:
@@ -36,15 +41,26 @@ def is_feasible(score: Tensor) -> Tensor:
 
 
 def feasibility_first_scores(returns: Tensor, violation: Tensor, delta: float) -> Tensor:
-    """Scores ``[n]`` (float64) in the order: feasible candidates (``violation <= delta``) by
-    return, then infeasible ones by violation probability ascending, ties by return.
-    Non-finite returns stay -inf (a diverged prediction ranks last either way).
+    """Scores ``[n]`` (float64) in the order: feasible candidates (violation probability at most
+    ``delta`` over the whole horizon) by return, then infeasible ones by their number of safe
+    steps descending (the steps over which the probability stays within ``delta``: a candidate
+    expected to break the constraint later ranks higher), then by violation probability
+    ascending, ties by return. Non-finite returns stay -inf (a diverged prediction ranks last
+    either way).
 
-    returns, violation ``[n]`` (violation in [0, 1]) -> ``[n]``.
+    returns ``[n]``; violation ``[n, horizon]``, each candidate's violation probability up to
+    each step (non-decreasing), or ``[n]``, the whole horizon's alone (then infeasible
+    candidates rank by that probability) -> ``[n]``.
     """
     returns = returns.double()
-    feasible = violation <= delta
-    penalty = INFEASIBLE_OFFSET * (1.0 + violation.double())
+    by_step = violation.double()
+    if by_step.dim() == 1:
+        by_step = by_step[:, None]
+    total = by_step[:, -1]
+    feasible = total <= delta
+    # Infeasible: 1 <= unsafe steps <= horizon, and the probability in (delta, 1] breaks ties.
+    unsafe_steps = (by_step > delta).sum(1).double()
+    penalty = INFEASIBLE_OFFSET * (unsafe_steps + total)
     # Clipped for both: a feasible candidate's return far below -RETURN_BOUND (a half-diverged
     # prediction) would otherwise read as infeasible (``is_feasible``).
     clipped = returns.clamp(-RETURN_BOUND, RETURN_BOUND)

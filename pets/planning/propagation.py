@@ -41,6 +41,13 @@ class Outcome(NamedTuple):
     violation: Tensor | None
     """Each candidate's fraction of particles that broke a state constraint at some step of the
     horizon ``[pop]`` (its empirical violation probability); None where not asked for."""
+    violation_by_step: Tensor | None = None
+    """The same fraction counted up to each step ``[pop, horizon]`` (non-decreasing along the
+    horizon; its last column is ``violation``); None where not asked for."""
+
+
+def _outcome(returns: Tensor, violation_by_step: Tensor | None) -> Outcome:
+    return Outcome(returns, None if violation_by_step is None else violation_by_step[..., -1], violation_by_step)
 
 
 @torch.no_grad()
@@ -57,8 +64,8 @@ def rollout_outcomes(model: PlanningView, task: Task, obs: Tensor, actions: Tens
         raise ValueError(f"unknown propagation mode {mode!r}: one of {tuple(PROPAGATIONS)}")
     if violations and not task.constraints:
         raise ValueError(f"task {task.name!r} declares no constraints: there is no violation to count")
-    returns, violation = PROPAGATIONS[mode](model, task, obs, actions, particles, generator, violations)
-    return Outcome(torch.nan_to_num(returns, nan=-torch.inf, posinf=-torch.inf), violation)
+    outcome = PROPAGATIONS[mode](model, task, obs, actions, particles, generator, violations)
+    return outcome._replace(returns=torch.nan_to_num(outcome.returns, nan=-torch.inf, posinf=-torch.inf))
 
 
 def rollout_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, *,
@@ -71,12 +78,13 @@ def trajectory_outcomes(task: Task, states: Tensor, actions: Tensor, learned: Te
                         model: PlanningView | None = None, violations: bool = False
                         ) -> tuple[Tensor, Tensor | None]:
     """Undiscounted returns of whole trajectories, in one batched call of the task's functions,
-    and with ``violations`` whether each broke a constraint (1.0) or not (0.0).
+    and with ``violations`` whether each had broken a constraint by each step (1.0) or not (0.0).
 
     states ``[horizon + 1, *batch, obs_dim]``, actions ``[horizon, *batch, act_dim]``, learned
     ``[horizon, *batch, k]`` (the model's extra outputs, if any) -> returns ``[*batch]`` and
-    violations ``[*batch]`` or None. A step's reward counts if no earlier step terminated (the
-    terminal step's own reward counts); each step after the termination counts
+    violations ``[*batch, horizon]`` (up to and including each step) or None. A step's reward
+    counts if no earlier step terminated (the terminal step's own reward counts); each step
+    after the termination counts
     ``task.reward_after_termination``. Violations are judged on the states reached
     (``states[1:]``: the current state is given), up to and including the terminal step.
     """
@@ -99,13 +107,14 @@ def trajectory_outcomes(task: Task, states: Tensor, actions: Tensor, learned: Te
         step_violated = task.violated(states[1:])
         if ended_before is not None:
             step_violated = step_violated & ~ended_before
-        violated = step_violated.any(0).to(rewards.dtype)
+        violated = (torch.cumsum(step_violated, dim=0) > 0).movedim(0, -1).to(rewards.dtype)
     return rewards.sum(0), violated
 
 
 def _per_candidate(values: Tensor | None, pop: int, particles: int) -> Tensor | None:
-    """Per-row values ``[>= pop * particles]`` (padding rows last) -> candidate means ``[pop]``."""
-    return None if values is None else values[:pop * particles].view(pop, particles).mean(1)
+    """Per-row values ``[>= pop * particles, *rest]`` (padding rows last) -> candidate means
+    ``[pop, *rest]``."""
+    return None if values is None else values[:pop * particles].view(pop, particles, *values.shape[1:]).mean(1)
 
 
 def _grid_size(rows: int, members: int) -> int:
@@ -156,10 +165,11 @@ def _ts_inf_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tenso
     def flat(grid_values: Tensor | None) -> Tensor | None:
         if grid_values is None:
             return None
-        values = torch.empty(members * per_member, dtype=grid_values.dtype, device=device)
-        values[assignment] = grid_values.reshape(-1)
+        rest = grid_values.shape[2:]
+        values = torch.empty(members * per_member, *rest, dtype=grid_values.dtype, device=device)
+        values[assignment] = grid_values.reshape(-1, *rest)
         return values
-    return Outcome(*(_per_candidate(flat(v), pop, particles) for v in outcome))
+    return _outcome(*(_per_candidate(flat(v), pop, particles) for v in outcome))
 
 
 def _ts1_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
@@ -187,7 +197,7 @@ def _ts1_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
         states.append(next_state)
         extras.append(extra)
     outcome = trajectory_outcomes(task, torch.stack(states), flat_actions, _stack_extras(extras), model, violations)
-    return Outcome(*(_per_candidate(v, pop, particles) for v in outcome))
+    return _outcome(*(_per_candidate(v, pop, particles) for v in outcome))
 
 
 def _expectation_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
@@ -203,7 +213,7 @@ def _expectation_returns(model: PlanningView, task: Task, obs: Tensor, actions: 
         next_state, extra = model.advance(states[-1], mean.mean(0))
         states.append(next_state)
         extras.append(extra)
-    return Outcome(*trajectory_outcomes(task, torch.stack(states), step_actions, _stack_extras(extras), model,
+    return _outcome(*trajectory_outcomes(task, torch.stack(states), step_actions, _stack_extras(extras), model,
                                         violations))
 
 
@@ -242,7 +252,7 @@ def _mixture_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tens
         states.append(next_state)
         extras.append(extra)
     outcome = trajectory_outcomes(task, torch.stack(states), step_actions, _stack_extras(extras), model, violations)
-    return Outcome(*(_per_candidate(v, pop, particles) for v in outcome))
+    return _outcome(*(_per_candidate(v, pop, particles) for v in outcome))
 
 
 def _distribution_sampling_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, particles: int,
