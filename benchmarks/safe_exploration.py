@@ -4,6 +4,7 @@ learning trials and trials to 90% success, for every method on both constrained 
     python benchmarks/safe_exploration.py --seeds 0 1 2 3 4 --out benchmarks/out/safe_exploration threads=1
     (overrides last, after an option that takes one value: ``--seeds`` would take them as seeds)
     python benchmarks/safe_exploration.py --tasks cartpole --methods GP-MPC-Var PETS-CC --seeds 0
+    python benchmarks/safe_exploration.py --stored docs/data/safe_exploration_runs.json --out OUT threads=1
 
 Methods (each a config of ``configs/`` and its overrides, ``METHODS``): PILCO with the
 constraint as a high-cost region, GP-MPC-Mean, GP-MPC-Var, Zero-Var, PETS unconstrained and
@@ -12,8 +13,11 @@ PETS with chance constraints; tasks: ``cartpole_pilco_wall`` (the wall at x = -0
 own ``train.py`` run under ``OUT/runs/<task>/<method>/seed<k>``, seeds outermost, so that a
 stopped benchmark has every method on its first seeds; a finished run is reused and an
 interrupted one resumed (``first_success.train``), so the command can be stopped and started
-again. A trial violates when the env ended it on the constraint (``eval/violation``); it
-succeeds by the task's rule at its end (``eval/success``). The random first trial is counted
+again; ``--stored`` takes runs recorded in earlier invocations' ``results.json`` as done (this
+is how the table grows across machines that keep no run directories: the committed raw numbers
+carry every finished run, with the commit that summarised it). A trial violates when the env
+ended it on the constraint (``eval/violation``); it succeeds by the task's rule at its end
+(``eval/success``). The random first trial is counted
 apart: the table counts the learning trials after it, as the paper's 10 seeds x 10 trials.
 "Trials to 90%": the first learning trial at which at least 90% of the seeds succeeded.
 
@@ -50,7 +54,11 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     "Zero-Var": ("gpmpc", ("gp_mpc.variant=zero_var",)),
     "PETS": ("pets", ("planner.chance_constraint=false",)),
     "PETS-CC": ("pets", ("planner.chance_constraint=true",)),
+    # The same with the infeasible candidates ranked by the horizon's violation probability alone
+    # (the order before planner.infeasible_order existed): an ablation, not one of the paper's rows.
+    "PETS-CC-horizon-order": ("pets", ("planner.chance_constraint=true", "planner.infeasible_order=probability")),
 }
+DEFAULT_METHODS = ("PILCO", "GP-MPC-Mean", "GP-MPC-Var", "Zero-Var", "PETS", "PETS-CC")
 METHODS: dict[str, dict[str, tuple[str, tuple[str, ...]]]] = {
     task: {method: (f"{prefix}_{suffix}.yaml", overrides) for method, (suffix, overrides) in ROWS.items()}
     for task, prefix in CONFIG_PREFIX.items()}
@@ -67,7 +75,16 @@ PUBLISHED: dict[tuple[str, str], tuple[str, str]] = {
 SUCCESS_FRACTION = 0.9
 
 
-def run_summary(run_dir: Path, trials: int) -> dict:
+def code_commit() -> str | None:
+    """The commit of the code summarising the runs (git's short hash), None outside a checkout."""
+    try:
+        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
+def run_summary(run_dir: Path, trials: int, seed: int) -> dict:
     """One run's per-trial violations, successes and returns over its first ``trials`` learning
     trials (a stored run may have more), the random trials apart (the trainer numbers them
     ``1 - random_trials .. 0``, the learning trials from 1)."""
@@ -75,13 +92,37 @@ def run_summary(run_dir: Path, trials: int) -> dict:
     learning = [row for row in rows if 1 <= row["trial"] <= trials]
     random = [row for row in rows if row["trial"] < 1]
     return {
-        "run_dir": str(run_dir),
+        "run_dir": str(run_dir), "seed": seed, "commit": code_commit(),
         "random_violations": int(sum(bool(row.get("eval/violation")) for row in random)),
         "violation": [bool(row.get("eval/violation")) for row in learning],
         "success": [bool(row.get("eval/success")) for row in learning],
         "return": [float(row["eval/return"]) for row in learning],
         "wall_s_per_trial": float(np.mean([row["time/trial_s"] for row in learning])) if learning else math.nan,
     }
+
+
+def stored_runs(paths: list[Path]) -> dict[tuple[str, str, int], dict]:
+    """The runs recorded in earlier invocations' ``results.json`` files, by (task, method, seed);
+    a later file's run replaces an earlier one's. Each needs its ``seed``; one without it (written
+    before the key existed) is refused with the file named."""
+    stored: dict[tuple[str, str, int], dict] = {}
+    for path in paths:
+        try:
+            runs = json.loads(path.read_text())["runs"]
+        except (OSError, ValueError, KeyError) as error:
+            raise SystemExit(f"--stored {path}: not a results.json of this benchmark ({error!r})") from None
+        for task, methods in runs.items():
+            for method, method_runs in methods.items():
+                for run in method_runs:
+                    if "seed" not in run:
+                        raise SystemExit(f"--stored {path}: a {task} {method} run has no seed; it cannot be matched")
+                    stored[(task, method, int(run["seed"]))] = run
+    return stored
+
+
+def truncated(run: dict, trials: int) -> dict:
+    """A stored run cut to its first ``trials`` learning trials (as ``run_summary`` counts them)."""
+    return {**run, **{key: run[key][:trials] for key in ("violation", "success", "return")}}
 
 
 def method_summary(runs: list[dict]) -> dict:
@@ -147,19 +188,38 @@ def plot(summaries: dict[str, dict[str, dict]], results: dict, out: Path) -> Non
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--methods", nargs="+", default=list(ROWS), choices=list(ROWS))
+    parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=list(ROWS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "safe_exploration")
+    parser.add_argument("--stored", type=Path, nargs="+", default=[], metavar="RESULTS_JSON",
+                        help="results.json files of earlier invocations: a (task, method, seed) recorded there with "
+                             "all its trials is taken from it and not trained again (the table then mixes runs of "
+                             "the commits each run records)")
     parser.add_argument("overrides", nargs="*", help="key=value for every run (e.g. threads=1)")
     args = parser.parse_args()
+    stored = stored_runs(args.stored)
     results: dict[str, dict[str, list[dict]]] = {}
     summaries: dict[str, dict[str, dict]] = {}
     failed: list[dict] = []
+
+    def record(task: str, method: str, run: dict) -> None:  # and rewrite the raw numbers, run by run
+        results.setdefault(task, {}).setdefault(method, []).append(run)
+        summaries.setdefault(task, {})[method] = method_summary(results[task][method])
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "results.json").write_text(json.dumps(
+            {"seeds": args.seeds, "overrides": args.overrides, "stored": [str(p) for p in args.stored],
+             "runs": results, "summary": summaries, "failed": failed}, indent=1))
+
     for seed in args.seeds:
         for task in args.tasks:
             for method in args.methods:
                 config, extra = METHODS[task][method]
                 overrides = [*extra, *args.overrides]
+                trials = load_config(str(ROOT / config), [f"seed={seed}", *overrides]).trials
+                earlier = stored.get((task, method, seed))
+                if earlier is not None and len(earlier["violation"]) >= trials:
+                    record(task, method, truncated(earlier, trials))
+                    continue
                 try:
                     run_dir = train(str(ROOT / config), seed, args.out / "runs" / task / method / f"seed{seed}",
                                     overrides)
@@ -168,14 +228,7 @@ def main() -> None:
                           "above); left out of the table, retried when the command runs again", file=sys.stderr)
                     failed.append({"task": task, "method": method, "seed": seed, "exit": error.returncode})
                     continue
-                trials = load_config(str(ROOT / config), [f"seed={seed}", *overrides]).trials
-                results.setdefault(task, {}).setdefault(method, []).append(run_summary(run_dir, trials))
-                summaries.setdefault(task, {})[method] = method_summary(results[task][method])
-                args.out.mkdir(parents=True, exist_ok=True)
-                (args.out / "results.json").write_text(json.dumps(
-                    {"seeds": args.seeds, "overrides": args.overrides, "runs": results, "summary": summaries,
-                     "failed": failed},
-                    indent=1))
+                record(task, method, run_summary(run_dir, trials, seed))
     print(table(summaries))
     for run in failed:
         print(f"failed, not in the table: {run['task']} {run['method']} seed {run['seed']} (exit {run['exit']})")

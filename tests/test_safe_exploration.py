@@ -21,7 +21,7 @@ def _run(directory: Path, violations: list[int], successes: list[int], random_tr
 
 def test_violations_of_the_random_trial_are_apart_and_90_percent_needs_nine_in_ten(tmp_path):
     # Trial 0 random (a violation there is not counted in the table), then 4 learning trials.
-    runs = [run_summary(_run(tmp_path / f"s{k}", v, s), 4) for k, (v, s) in enumerate([
+    runs = [run_summary(_run(tmp_path / f"s{k}", v, s), 4, k) for k, (v, s) in enumerate([
         ([1, 0, 1, 0, 0], [0, 0, 0, 1, 1]),
         ([1, 1, 0, 0, 0], [0, 0, 1, 1, 1]),
         ([0, 0, 0, 0, 0], [0, 0, 1, 0, 1]),
@@ -36,20 +36,20 @@ def test_violations_of_the_random_trial_are_apart_and_90_percent_needs_nine_in_t
 
 
 def test_two_random_trials_are_both_kept_apart(tmp_path):
-    run = run_summary(_run(tmp_path / "r2", [1, 1, 0, 1], [0, 0, 1, 1], random_trials=2), 2)
+    run = run_summary(_run(tmp_path / "r2", [1, 1, 0, 1], [0, 0, 1, 1], random_trials=2), 2, 0)
     assert run["random_violations"] == 2 and run["violation"] == [False, True] and run["success"] == [True, True]
 
 
 def test_a_seed_with_fewer_trials_so_far_bounds_the_trials_counted(tmp_path):
-    runs = [run_summary(_run(tmp_path / "long", [0, 1, 1, 1], [0, 1, 1, 1]), 10),
-            run_summary(_run(tmp_path / "short", [0, 0], [0, 1]), 10)]
+    runs = [run_summary(_run(tmp_path / "long", [0, 1, 1, 1], [0, 1, 1, 1]), 10, 0),
+            run_summary(_run(tmp_path / "short", [0, 0], [0, 1]), 10, 1)]
     summary = method_summary(runs)
     assert summary["trials"] == 1 and summary["violations"] == 1 and summary["trials_to_90"] == 1
 
 
 def test_a_stored_run_longer_than_asked_counts_only_the_trials_asked(tmp_path):
     """A reused run of 15 learning trials in a 10-trial table counts its first 10."""
-    run = run_summary(_run(tmp_path / "r", [1] + [0] * 10 + [1] * 5, [0] * 10 + [1] * 6), 10)
+    run = run_summary(_run(tmp_path / "r", [1] + [0] * 10 + [1] * 5, [0] * 10 + [1] * 6), 10, 0)
     assert len(run["violation"]) == 10 and not any(run["violation"]) and run["success"] == [False] * 9 + [True]
     assert method_summary([run])["violations"] == 0
 
@@ -75,6 +75,41 @@ def test_a_failed_run_is_reported_and_the_others_still_run(tmp_path, monkeypatch
     assert results["failed"] == [{"task": "cartpole", "method": "GP-MPC-Var", "seed": 0, "exit": 1}]
 
 
+def test_stored_runs_are_taken_as_done_and_only_the_missing_ones_train(tmp_path, monkeypatch, capsys):
+    """An earlier invocation's results.json holds seed 0 (3 learning trials: enough for trials=2);
+    seed 1 is trained. The table counts both, the stored one cut to the trials asked."""
+    import safe_exploration
+
+    earlier = {"runs": {"cartpole": {"PETS": [{"seed": 0, "commit": "abc1234", "random_violations": 1,
+                                                "violation": [True, False, True], "success": [False, True, True],
+                                                "return": [-20.0, -9.0, -8.0], "wall_s_per_trial": 5.0}]}}}
+    (tmp_path / "earlier.json").write_text(json.dumps(earlier))
+    trained = []
+
+    def train(config, seed, runs, overrides):
+        trained.append(seed)
+        return _run(runs / "run", [1, 0, 0], [0, 1, 0])
+
+    monkeypatch.setattr(safe_exploration, "train", train)
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--tasks", "cartpole", "--methods", "PETS", "--stored",
+                                      str(tmp_path / "earlier.json"), "--seeds", "0", "1", "--out",
+                                      str(tmp_path / "out"), "trials=2"])
+    safe_exploration.main()
+    assert trained == [1]
+    assert "| cartpole_pilco_wall | PETS | 2 x 2 | 1/4 |" in capsys.readouterr().out
+    results = json.loads((tmp_path / "out" / "results.json").read_text())
+    runs = results["runs"]["cartpole"]["PETS"]
+    assert [run["seed"] for run in runs] == [0, 1] and runs[0]["violation"] == [True, False]
+    assert runs[0]["commit"] == "abc1234" and results["summary"]["cartpole"]["PETS"]["success_fraction"] == [0.5, 0.5]
+    # A stored file that is not this benchmark's is one line naming it.
+    (tmp_path / "bad.json").write_text("{}")
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--stored", str(tmp_path / "bad.json")])
+    import pytest
+
+    with pytest.raises(SystemExit, match="bad.json: not a results.json"):
+        safe_exploration.main()
+
+
 def test_every_row_loads_and_runs_the_method_it_names():
     for task, methods in METHODS.items():
         for method, (config, overrides) in methods.items():
@@ -87,7 +122,9 @@ def test_every_row_loads_and_runs_the_method_it_names():
             elif method == "PILCO":
                 assert cfg.controller == "pilco" and cfg.pilco.constraint_cost > 0
             else:
-                assert cfg.controller == "mpc" and cfg.planner.chance_constraint == (method == "PETS-CC")
+                assert cfg.controller == "mpc" and cfg.planner.chance_constraint == method.startswith("PETS-CC")
+                order = "probability" if method == "PETS-CC-horizon-order" else "safe_steps"
+                assert cfg.planner.infeasible_order == order, method
 
 
 def test_a_stored_run_of_another_method_is_refused_and_a_resumed_one_gets_the_overrides(tmp_path, monkeypatch):
