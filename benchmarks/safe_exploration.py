@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -103,8 +104,9 @@ def run_summary(run_dir: Path, trials: int, seed: int) -> dict:
 
 def stored_runs(paths: list[Path]) -> dict[tuple[str, str, int], dict]:
     """The runs recorded in earlier invocations' ``results.json`` files, by (task, method, seed);
-    a later file's run replaces an earlier one's. Each needs its ``seed``; one without it (written
-    before the key existed) is refused with the file named."""
+    a later file's run replaces an earlier one's. A run written before runs recorded their
+    ``seed`` takes it from its directory (``.../seed<k>/...``, this benchmark's layout); one with
+    neither is refused with the file named."""
     stored: dict[tuple[str, str, int], dict] = {}
     for path in paths:
         try:
@@ -114,9 +116,14 @@ def stored_runs(paths: list[Path]) -> dict[tuple[str, str, int], dict]:
         for task, methods in runs.items():
             for method, method_runs in methods.items():
                 for run in method_runs:
-                    if "seed" not in run:
-                        raise SystemExit(f"--stored {path}: a {task} {method} run has no seed; it cannot be matched")
-                    stored[(task, method, int(run["seed"]))] = run
+                    seed = run.get("seed")
+                    if seed is None:
+                        found = re.search(r"/seed(\d+)/", run.get("run_dir", ""))
+                        if found is None:
+                            raise SystemExit(f"--stored {path}: a {task} {method} run has no seed; it cannot be "
+                                             "matched")
+                        seed = int(found.group(1))
+                    stored[(task, method, int(seed))] = {**run, "seed": int(seed)}
     return stored
 
 

@@ -78,9 +78,12 @@ def test_a_failed_run_is_reported_and_the_others_still_run(tmp_path, monkeypatch
 def test_stored_runs_are_taken_as_done_and_only_the_missing_ones_train(tmp_path, monkeypatch, capsys):
     """An earlier invocation's results.json holds seed 0 (3 learning trials: enough for trials=2);
     seed 1 is trained. The table counts both, the stored one cut to the trials asked."""
+    import pytest
     import safe_exploration
 
-    earlier = {"runs": {"cartpole": {"PETS": [{"seed": 0, "commit": "abc1234", "random_violations": 1,
+    # Written before runs recorded their seed: it comes from the run's directory.
+    earlier = {"runs": {"cartpole": {"PETS": [{"run_dir": "/x/runs/cartpole/PETS/seed0/r", "commit": "abc1234",
+                                                "random_violations": 1,
                                                 "violation": [True, False, True], "success": [False, True, True],
                                                 "return": [-20.0, -9.0, -8.0], "wall_s_per_trial": 5.0}]}}}
     (tmp_path / "earlier.json").write_text(json.dumps(earlier))
@@ -103,9 +106,11 @@ def test_stored_runs_are_taken_as_done_and_only_the_missing_ones_train(tmp_path,
     assert runs[0]["commit"] == "abc1234" and results["summary"]["cartpole"]["PETS"]["success_fraction"] == [0.5, 0.5]
     # A stored file that is not this benchmark's is one line naming it.
     (tmp_path / "bad.json").write_text("{}")
+    (tmp_path / "seedless.json").write_text(json.dumps({"runs": {"cartpole": {"PETS": [{"run_dir": "/x/r"}]}}}))
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--stored", str(tmp_path / "seedless.json")])
+    with pytest.raises(SystemExit, match="seedless.json: a cartpole PETS run has no seed"):
+        safe_exploration.main()
     monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--stored", str(tmp_path / "bad.json")])
-    import pytest
-
     with pytest.raises(SystemExit, match="bad.json: not a results.json"):
         safe_exploration.main()
 
