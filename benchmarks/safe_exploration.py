@@ -5,6 +5,7 @@ learning trials and trials to 90% success, for every method on both constrained 
     (overrides last, after an option that takes one value: ``--seeds`` would take them as seeds)
     python benchmarks/safe_exploration.py --tasks cartpole --methods GP-MPC-Var PETS-CC --seeds 0
     python benchmarks/safe_exploration.py --stored docs/data/safe_exploration_runs.json --out OUT threads=1
+    python benchmarks/safe_exploration.py --stored docs/data/safe_exploration_runs.json --table-only --out OUT
 
 Methods (each a config of ``configs/`` and its overrides, ``METHODS``): PILCO with the
 constraint as a high-cost region, GP-MPC-Mean, GP-MPC-Var, Zero-Var, PETS unconstrained and
@@ -202,6 +203,8 @@ def main() -> None:
                         help="results.json files of earlier invocations: a (task, method, seed) recorded there with "
                              "all its trials is taken from it and not trained again (the table then mixes runs of "
                              "the commits each run records)")
+    parser.add_argument("--table-only", action="store_true",
+                        help="train nothing: the table, plot and raw numbers of the --stored runs alone")
     parser.add_argument("overrides", nargs="*", help="key=value for every run (e.g. threads=1)")
     args = parser.parse_args()
     stored = stored_runs(args.stored)
@@ -226,6 +229,8 @@ def main() -> None:
                 earlier = stored.get((task, method, seed))
                 if earlier is not None and len(earlier["violation"]) >= trials:
                     record(task, method, truncated(earlier, trials))
+                    continue
+                if args.table_only:
                     continue
                 try:
                     run_dir = train(str(ROOT / config), seed, args.out / "runs" / task / method / f"seed{seed}",

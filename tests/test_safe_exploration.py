@@ -104,6 +104,12 @@ def test_stored_runs_are_taken_as_done_and_only_the_missing_ones_train(tmp_path,
     runs = results["runs"]["cartpole"]["PETS"]
     assert [run["seed"] for run in runs] == [0, 1] and runs[0]["violation"] == [True, False]
     assert runs[0]["commit"] == "abc1234" and results["summary"]["cartpole"]["PETS"]["success_fraction"] == [0.5, 0.5]
+    # --table-only trains nothing: seed 1 (not stored) is left out.
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--tasks", "cartpole", "--methods", "PETS", "--stored",
+                                      str(tmp_path / "earlier.json"), "--table-only", "--seeds", "0", "1", "--out",
+                                      str(tmp_path / "table"), "trials=2"])
+    safe_exploration.main()
+    assert trained == [1] and "| cartpole_pilco_wall | PETS | 1 x 2 | 1/2 |" in capsys.readouterr().out
     # A stored file that is not this benchmark's is one line naming it.
     (tmp_path / "bad.json").write_text("{}")
     (tmp_path / "seedless.json").write_text(json.dumps({"runs": {"cartpole": {"PETS": [{"run_dir": "/x/r"}]}}}))
