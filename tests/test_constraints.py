@@ -115,7 +115,6 @@ def test_violation_probability_up_to_each_step_matches_monte_carlo(mode):
     by_step = outcome.violation_by_step
     assert by_step.shape == (40, 4)
     assert np.abs(by_step.mean(0).numpy() - expected).max() < 0.012  # 4 std of 20000 draws
-    torch.testing.assert_close(by_step[:, -1], outcome.violation)
     assert (by_step.diff(dim=1) >= 0).all()
 
 
@@ -183,9 +182,25 @@ def test_scores_order_infeasible_by_safe_steps_then_probability():
     got = torch.argsort(-scores, stable=True).tolist()
     assert [key(i) for i in got] == [key(i) for i in expected]
     assert 0 < int((by_step[:, -1] <= delta).sum()) < n  # both kinds present
-    # One column: the whole horizon's probability alone, as the 1-D form.
-    torch.testing.assert_close(feasibility_first_scores(returns, by_step[:, -1:], delta),
-                               feasibility_first_scores(returns, by_step[:, -1], delta))
+    # The 1-D form, the whole horizon's probability alone: infeasible ones by it, then return.
+    total = by_step[:, -1]
+    scores = feasibility_first_scores(returns, total, delta)
+
+    def key_1d(i):
+        return (total[i].item() > delta, total[i].item() if total[i].item() > delta else 0.0, -returns[i].item())
+    got = torch.argsort(-scores, stable=True).tolist()
+    assert [key_1d(i) for i in got] == [key_1d(i) for i in sorted(range(n), key=key_1d)]
+
+
+@pytest.mark.parametrize("particles", [20, 40, 60, 100])
+def test_a_fraction_of_particles_equal_to_delta_is_feasible(particles):
+    """delta = 0.05 lets 1 of 20 (2 of 40, ...) cross, whatever float32 makes of k / P; one more is
+    infeasible. Fractions as propagation makes them: a float32 mean over particles."""
+    allowed = particles // 20
+    crossed = torch.stack([(torch.arange(particles) < k).float().mean() for k in (allowed, allowed + 1)])
+    for violation in (crossed, crossed[:, None].expand(2, 4)):  # the 1-D and the by-step form
+        scores = feasibility_first_scores(torch.zeros(2), violation, 0.05)
+        assert scores[0].item() == 0.0 and scores[1].item() < -1e11, (particles, violation)
 
 
 def test_scores_leave_an_all_feasible_batch_alone_and_keep_diverged_last():

@@ -10,9 +10,15 @@ that score: feasible candidates keep their return, so a batch without violations
 as before; infeasible ones sit ``INFEASIBLE_OFFSET * (unsafe steps + violation)`` below their
 (clipped) return. "Unsafe steps": the steps of the horizon at which the probability of having
 broken the constraint so far is above ``delta``. When nothing is feasible (a model fitted on a
-few transitions sees every plan cross), the planner so takes the plan that puts the predicted
-crossing latest: MPC replans at every step, so the near steps are the ones it executes.
-``planner.infeasible_order=probability`` ranks by the whole horizon's probability alone.
+few transitions sees every plan cross), the planner thus takes the plan whose predicted
+crossing comes latest: MPC replans at every step, and the near steps are the ones it executes.
+So a plan sure to cross at step k + 1 ranks above one with a 6% chance of crossing at step k
+(delta 0.05), by design. ``planner.infeasible_order=probability`` ranks the infeasible by the
+whole horizon's probability alone.
+
+Probabilities are fractions of particles, k / P; they are compared with ``delta`` with a margin
+of ``FRACTION_TOLERANCE``, so that a fraction equal to ``delta`` in exact arithmetic (1 of 20 at
+0.05) is within it whatever its float rounding (float32's 1/20 is 0.0500000007).
 
 The scores are absolute, not relative to the batch, so that scores of different iterations
 compare (iCEM keeps the best candidate seen over its iterations), and float64, so that the
@@ -33,6 +39,11 @@ RETURN_BOUND = 1e8
 ``1e12 / particles`` per violating particle, the violation probability then decides the order
 for up to 5000 particles, the return only among equal probabilities. float64 resolves the
 return to ~4e-3 at the score's magnitude for horizons up to 30."""
+
+
+FRACTION_TOLERANCE = 1e-6
+"""Margin of the comparisons with ``delta``: fractions of up to 10^5 particles lie 10^-5 apart,
+far more than float32's rounding of them (~1e-8), so the margin changes no count's side."""
 
 
 def is_feasible(score: Tensor) -> Tensor:
@@ -57,9 +68,9 @@ def feasibility_first_scores(returns: Tensor, violation: Tensor, delta: float) -
     if by_step.dim() == 1:
         by_step = by_step[:, None]
     total = by_step[:, -1]
-    feasible = total <= delta
+    feasible = total <= delta + FRACTION_TOLERANCE
     # Infeasible: 1 <= unsafe steps <= horizon, and the probability in (delta, 1] breaks ties.
-    unsafe_steps = (by_step > delta).sum(1).double()
+    unsafe_steps = (by_step > delta + FRACTION_TOLERANCE).sum(1).double()
     penalty = INFEASIBLE_OFFSET * (unsafe_steps + total)
     # Clipped for both: a feasible candidate's return far below -RETURN_BOUND (a half-diverged
     # prediction) would otherwise read as infeasible (``is_feasible``).
