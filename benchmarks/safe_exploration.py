@@ -2,7 +2,8 @@
 learning trials and trials to 90% success, for every method on both constrained tasks.
 
     python benchmarks/safe_exploration.py --seeds 0 1 2 3 4 --out benchmarks/out/safe_exploration threads=1
-    (overrides last, after an option that takes one value: ``--seeds`` would take them as seeds)
+    (overrides last, after an option that takes one value: ``--seeds``, ``--tasks`` and
+    ``--methods`` would take them as theirs)
     python benchmarks/safe_exploration.py --tasks cartpole --methods GP-MPC-Var PETS-CC --seeds 0
     python benchmarks/safe_exploration.py --stored docs/data/safe_exploration_runs.json --out OUT threads=1
     python benchmarks/safe_exploration.py --stored docs/data/safe_exploration_runs.json --table-only --out OUT
@@ -43,7 +44,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from first_success import read_rows, train  # noqa: E402
+from first_success import HOW_IT_RUNS, read_rows, train  # noqa: E402
 
 from pets.config import load_config  # noqa: E402
 
@@ -78,7 +79,9 @@ SUCCESS_FRACTION = 0.9
 
 
 def code_commit() -> str | None:
-    """The commit of the code summarising the runs (git's short hash), None outside a checkout."""
+    """The commit of the code summarising the runs (git's short hash), None outside a checkout.
+    A run trained or resumed by this invocation ran on it; a finished run reused from ``OUT``
+    may have run on an earlier one."""
     try:
         return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
                               text=True, check=True).stdout.strip()
@@ -86,15 +89,16 @@ def code_commit() -> str | None:
         return None
 
 
-def run_summary(run_dir: Path, trials: int, seed: int) -> dict:
+def run_summary(run_dir: Path, trials: int, seed: int, overrides: list[str]) -> dict:
     """One run's per-trial violations, successes and returns over its first ``trials`` learning
     trials (a stored run may have more), the random trials apart (the trainer numbers them
-    ``1 - random_trials .. 0``, the learning trials from 1)."""
+    ``1 - random_trials .. 0``, the learning trials from 1); with its seed, the overrides it ran
+    with (its method's and the command's) and ``code_commit()``."""
     rows = read_rows(run_dir)
     learning = [row for row in rows if 1 <= row["trial"] <= trials]
     random = [row for row in rows if row["trial"] < 1]
     return {
-        "run_dir": str(run_dir), "seed": seed, "commit": code_commit(),
+        "run_dir": str(run_dir), "seed": seed, "overrides": list(overrides), "summary_commit": code_commit(),
         "random_violations": int(sum(bool(row.get("eval/violation")) for row in random)),
         "violation": [bool(row.get("eval/violation")) for row in learning],
         "success": [bool(row.get("eval/success")) for row in learning],
@@ -103,11 +107,17 @@ def run_summary(run_dir: Path, trials: int, seed: int) -> dict:
     }
 
 
+def what_it_computes(overrides: list[str]) -> list[str]:
+    """Overrides without those that say only how a run runs (threads, device, ...), sorted."""
+    return sorted(o for o in overrides if o.split("=")[0].split(".")[0] not in (*HOW_IT_RUNS, "trials"))
+
+
 def stored_runs(paths: list[Path]) -> dict[tuple[str, str, int], dict]:
     """The runs recorded in earlier invocations' ``results.json`` files, by (task, method, seed);
-    a later file's run replaces an earlier one's. A run written before runs recorded their
-    ``seed`` takes it from its directory (``.../seed<k>/...``, this benchmark's layout); one with
-    neither is refused with the file named."""
+    where files hold the same one, the run with more learning trials is kept (the later file's
+    on a tie). A run written before runs recorded their ``seed`` takes it from its directory
+    (``.../seed<k>/...``, this benchmark's layout); one with neither is refused with the file
+    named."""
     stored: dict[tuple[str, str, int], dict] = {}
     for path in paths:
         try:
@@ -124,12 +134,15 @@ def stored_runs(paths: list[Path]) -> dict[tuple[str, str, int], dict]:
                             raise SystemExit(f"--stored {path}: a {task} {method} run has no seed; it cannot be "
                                              "matched")
                         seed = int(found.group(1))
-                    stored[(task, method, int(seed))] = {**run, "seed": int(seed)}
+                    key = (task, method, int(seed))
+                    if key not in stored or len(run["violation"]) >= len(stored[key]["violation"]):
+                        stored[key] = {**run, "seed": int(seed), "file": str(path)}
     return stored
 
 
 def truncated(run: dict, trials: int) -> dict:
-    """A stored run cut to its first ``trials`` learning trials (as ``run_summary`` counts them)."""
+    """A stored run cut to its first ``trials`` learning trials (as ``run_summary`` counts them;
+    its ``wall_s_per_trial`` stays the mean over all its trials)."""
     return {**run, **{key: run[key][:trials] for key in ("violation", "success", "return")}}
 
 
@@ -199,14 +212,16 @@ def main() -> None:
     parser.add_argument("--methods", nargs="+", default=list(DEFAULT_METHODS), choices=list(ROWS))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "safe_exploration")
-    parser.add_argument("--stored", type=Path, nargs="+", default=[], metavar="RESULTS_JSON",
-                        help="results.json files of earlier invocations: a (task, method, seed) recorded there with "
-                             "all its trials is taken from it and not trained again (the table then mixes runs of "
-                             "the commits each run records)")
+    parser.add_argument("--stored", type=Path, action="append", default=[], metavar="RESULTS_JSON",
+                        help="a results.json of an earlier invocation (the option repeats, one file each): a (task, "
+                             "method, seed) recorded there with all its trials and the same overrides is taken from "
+                             "it and not trained again (the table then mixes runs of the commits each records)")
     parser.add_argument("--table-only", action="store_true",
                         help="train nothing: the table, plot and raw numbers of the --stored runs alone")
     parser.add_argument("overrides", nargs="*", help="key=value for every run (e.g. threads=1)")
     args = parser.parse_args()
+    if args.table_only and not args.stored:
+        parser.error("--table-only tabulates --stored runs: name at least one --stored RESULTS_JSON")
     stored = stored_runs(args.stored)
     results: dict[str, dict[str, list[dict]]] = {}
     summaries: dict[str, dict[str, dict]] = {}
@@ -227,10 +242,19 @@ def main() -> None:
                 overrides = [*extra, *args.overrides]
                 trials = load_config(str(ROOT / config), [f"seed={seed}", *overrides]).trials
                 earlier = stored.get((task, method, seed))
-                if earlier is not None and len(earlier["violation"]) >= trials:
-                    record(task, method, truncated(earlier, trials))
-                    continue
+                if earlier is not None:
+                    if "overrides" not in earlier or what_it_computes(earlier["overrides"]) != what_it_computes(
+                            overrides):
+                        raise SystemExit(
+                            f"--stored {earlier['file']}: {task} {method} seed {seed} ran with overrides "
+                            f"{earlier.get('overrides', '(none recorded)')}, not the requested {overrides}: leave "
+                            "that file out, or ask for what it ran")
+                    if len(earlier["violation"]) >= trials:
+                        record(task, method, truncated(earlier, trials))
+                        continue
                 if args.table_only:
+                    print(f"{task} {method} seed {seed}: " + ("not stored" if earlier is None else
+                          f"stored with {len(earlier['violation'])} of {trials} trials") + "; not in the table")
                     continue
                 try:
                     run_dir = train(str(ROOT / config), seed, args.out / "runs" / task / method / f"seed{seed}",
@@ -240,10 +264,13 @@ def main() -> None:
                           "above); left out of the table, retried when the command runs again", file=sys.stderr)
                     failed.append({"task": task, "method": method, "seed": seed, "exit": error.returncode})
                     continue
-                record(task, method, run_summary(run_dir, trials, seed))
+                record(task, method, run_summary(run_dir, trials, seed, overrides))
     print(table(summaries))
     for run in failed:
         print(f"failed, not in the table: {run['task']} {run['method']} seed {run['seed']} (exit {run['exit']})")
+    if not summaries:
+        print("no run to tabulate: no plot, no raw numbers written")
+        return
     try:
         plot(summaries, results, args.out / "safe_exploration.png")
         print(f"wrote {args.out / 'safe_exploration.png'}")

@@ -21,7 +21,7 @@ def _run(directory: Path, violations: list[int], successes: list[int], random_tr
 
 def test_violations_of_the_random_trial_are_apart_and_90_percent_needs_nine_in_ten(tmp_path):
     # Trial 0 random (a violation there is not counted in the table), then 4 learning trials.
-    runs = [run_summary(_run(tmp_path / f"s{k}", v, s), 4, k) for k, (v, s) in enumerate([
+    runs = [run_summary(_run(tmp_path / f"s{k}", v, s), 4, k, []) for k, (v, s) in enumerate([
         ([1, 0, 1, 0, 0], [0, 0, 0, 1, 1]),
         ([1, 1, 0, 0, 0], [0, 0, 1, 1, 1]),
         ([0, 0, 0, 0, 0], [0, 0, 1, 0, 1]),
@@ -36,20 +36,20 @@ def test_violations_of_the_random_trial_are_apart_and_90_percent_needs_nine_in_t
 
 
 def test_two_random_trials_are_both_kept_apart(tmp_path):
-    run = run_summary(_run(tmp_path / "r2", [1, 1, 0, 1], [0, 0, 1, 1], random_trials=2), 2, 0)
+    run = run_summary(_run(tmp_path / "r2", [1, 1, 0, 1], [0, 0, 1, 1], random_trials=2), 2, 0, [])
     assert run["random_violations"] == 2 and run["violation"] == [False, True] and run["success"] == [True, True]
 
 
 def test_a_seed_with_fewer_trials_so_far_bounds_the_trials_counted(tmp_path):
-    runs = [run_summary(_run(tmp_path / "long", [0, 1, 1, 1], [0, 1, 1, 1]), 10, 0),
-            run_summary(_run(tmp_path / "short", [0, 0], [0, 1]), 10, 1)]
+    runs = [run_summary(_run(tmp_path / "long", [0, 1, 1, 1], [0, 1, 1, 1]), 10, 0, []),
+            run_summary(_run(tmp_path / "short", [0, 0], [0, 1]), 10, 1, [])]
     summary = method_summary(runs)
     assert summary["trials"] == 1 and summary["violations"] == 1 and summary["trials_to_90"] == 1
 
 
 def test_a_stored_run_longer_than_asked_counts_only_the_trials_asked(tmp_path):
     """A reused run of 15 learning trials in a 10-trial table counts its first 10."""
-    run = run_summary(_run(tmp_path / "r", [1] + [0] * 10 + [1] * 5, [0] * 10 + [1] * 6), 10, 0)
+    run = run_summary(_run(tmp_path / "r", [1] + [0] * 10 + [1] * 5, [0] * 10 + [1] * 6), 10, 0, [])
     assert len(run["violation"]) == 10 and not any(run["violation"]) and run["success"] == [False] * 9 + [True]
     assert method_summary([run])["violations"] == 0
 
@@ -82,7 +82,8 @@ def test_stored_runs_are_taken_as_done_and_only_the_missing_ones_train(tmp_path,
     import safe_exploration
 
     # Written before runs recorded their seed: it comes from the run's directory.
-    earlier = {"runs": {"cartpole": {"PETS": [{"run_dir": "/x/runs/cartpole/PETS/seed0/r", "commit": "abc1234",
+    earlier = {"runs": {"cartpole": {"PETS": [{"run_dir": "/x/runs/cartpole/PETS/seed0/r", "summary_commit": "abc1234",
+                                                "overrides": ["planner.chance_constraint=false", "threads=2"],
                                                 "random_violations": 1,
                                                 "violation": [True, False, True], "success": [False, True, True],
                                                 "return": [-20.0, -9.0, -8.0], "wall_s_per_trial": 5.0}]}}}
@@ -96,20 +97,44 @@ def test_stored_runs_are_taken_as_done_and_only_the_missing_ones_train(tmp_path,
     monkeypatch.setattr(safe_exploration, "train", train)
     monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--tasks", "cartpole", "--methods", "PETS", "--stored",
                                       str(tmp_path / "earlier.json"), "--seeds", "0", "1", "--out",
-                                      str(tmp_path / "out"), "trials=2"])
+                                      str(tmp_path / "out"), "trials=2", "threads=1"])
     safe_exploration.main()
     assert trained == [1]
     assert "| cartpole_pilco_wall | PETS | 2 x 2 | 1/4 |" in capsys.readouterr().out
     results = json.loads((tmp_path / "out" / "results.json").read_text())
     runs = results["runs"]["cartpole"]["PETS"]
     assert [run["seed"] for run in runs] == [0, 1] and runs[0]["violation"] == [True, False]
-    assert runs[0]["commit"] == "abc1234" and results["summary"]["cartpole"]["PETS"]["success_fraction"] == [0.5, 0.5]
+    assert runs[0]["summary_commit"] == "abc1234"
+    assert results["summary"]["cartpole"]["PETS"]["success_fraction"] == [0.5, 0.5]
     # --table-only trains nothing: seed 1 (not stored) is left out.
     monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--tasks", "cartpole", "--methods", "PETS", "--stored",
                                       str(tmp_path / "earlier.json"), "--table-only", "--seeds", "0", "1", "--out",
                                       str(tmp_path / "table"), "trials=2"])
     safe_exploration.main()
-    assert trained == [1] and "| cartpole_pilco_wall | PETS | 1 x 2 | 1/2 |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert trained == [1] and "| cartpole_pilco_wall | PETS | 1 x 2 | 1/2 |" in out
+    assert "cartpole PETS seed 1: not stored; not in the table" in out
+    # A stored run of other overrides (what it computes, not threads) is refused, not counted.
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--tasks", "cartpole", "--methods", "PETS", "--stored",
+                                      str(tmp_path / "earlier.json"), "--table-only", "--seeds", "0", "--out",
+                                      str(tmp_path / "table"), "trials=2", "planner.particles=5"])
+    with pytest.raises(SystemExit, match="seed 0 ran with overrides"):
+        safe_exploration.main()
+    # Of two files holding the same run, the one with more trials is kept.
+    shorter = {"runs": {"cartpole": {"PETS": [{**earlier["runs"]["cartpole"]["PETS"][0], "violation": [True],
+                                               "success": [False], "return": [-20.0]}]}}}
+    (tmp_path / "shorter.json").write_text(json.dumps(shorter))
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--tasks", "cartpole", "--methods", "PETS", "--stored",
+                                      str(tmp_path / "earlier.json"), "--stored", str(tmp_path / "shorter.json"),
+                                      "--table-only", "--seeds", "0", "--out", str(tmp_path / "both"), "trials=2"])
+    safe_exploration.main()
+    assert "| cartpole_pilco_wall | PETS | 1 x 2 | 1/2 |" in capsys.readouterr().out
+    # Nothing to tabulate: one line, no plot, no traceback.
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--tasks", "cartpole", "--methods", "GP-MPC-Var",
+                                      "--stored", str(tmp_path / "earlier.json"), "--table-only", "--seeds", "0",
+                                      "--out", str(tmp_path / "none")])
+    safe_exploration.main()
+    assert "no run to tabulate" in capsys.readouterr().out
     # A stored file that is not this benchmark's is one line naming it.
     (tmp_path / "bad.json").write_text("{}")
     (tmp_path / "seedless.json").write_text(json.dumps({"runs": {"cartpole": {"PETS": [{"run_dir": "/x/r"}]}}}))

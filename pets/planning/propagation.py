@@ -54,7 +54,8 @@ def _outcome(returns: Tensor, violation_by_step: Tensor | None) -> Outcome:
 def rollout_outcomes(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, *, mode: str,
                      particles: int, generator: torch.Generator, violations: bool = False) -> Outcome:
     """Mean return over particles of each candidate and, with ``violations``, the fraction of
-    its particles that violated the task's constraints.
+    its particles that violated the task's constraints, over the horizon and up to each step
+    (``Outcome``).
 
     obs ``[obs_dim]`` (the current state), actions ``[pop, horizon, act_dim]``. Rewards (and
     violations) after a predicted termination do not count. A non-finite return becomes -inf
@@ -84,8 +85,7 @@ def trajectory_outcomes(task: Task, states: Tensor, actions: Tensor, learned: Te
     ``[horizon, *batch, k]`` (the model's extra outputs, if any) -> returns ``[*batch]`` and
     violations ``[*batch, horizon]`` (up to and including each step) or None. A step's reward
     counts if no earlier step terminated (the terminal step's own reward counts); each step
-    after the termination counts
-    ``task.reward_after_termination``. Violations are judged on the states reached
+    after the termination counts ``task.reward_after_termination``. Violations are judged on the states reached
     (``states[1:]``: the current state is given), up to and including the terminal step.
     """
     extra = 0
@@ -267,7 +267,8 @@ def _moment_matching_returns(model: PlanningView, task: Task, obs: Tensor, actio
 
 Propagation = Callable[[PlanningView, Task, Tensor, Tensor, int, torch.Generator, bool], Outcome]
 """(model, task, obs [obs_dim], actions [pop, horizon, act], particles, generator, violations) ->
-each candidate's mean return over its particles [pop] and, if asked, its violation probability."""
+``Outcome``: each candidate's mean return over its particles [pop] and, if asked, its violation
+probability [pop] and that probability up to each step [pop, horizon]."""
 
 PROPAGATIONS: dict[str, Propagation] = {
     "ts_inf": _ts_inf_returns,
