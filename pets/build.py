@@ -137,7 +137,7 @@ def _build_on(cfg: Config, task: Task, env: gym.Env, device: torch.device, recor
         agent = PILCOAgent(model, task, cfg.pilco, space.low, space.high, max_steps,
                            torch.Generator().manual_seed(cfg.seed))
     elif cfg.controller == "gp_mpc":
-        agent = GPMPCAgent(model, task, cfg.gp_mpc, space.low, space.high)
+        agent = GPMPCAgent(model, task, cfg.gp_mpc, space.low, space.high, seed=cfg.seed)
     else:
         agent = MPCAgent(model, task, cfg.planner, space.low, space.high, planner_generator)
     threads = ThreadBudget(cfg.threads)  # this run's share of the cores, kept up to date

@@ -226,6 +226,12 @@ class GPMPCConfig:
     """Impose the task's state constraints (false: GP-MPC on the cost alone)."""
     iterations: int = 20
     """SLSQP iterations per control step at most."""
+    restarts: int = 0
+    """Extra SLSQP solves at a trial's first step, from random plans (uniform in the action
+    bounds, seeded by the run's seed and the trial); the best result (feasible first, then the
+    lowest predicted cost) is applied and warm-starts the rest of the trial. From the middle of
+    the action range SLSQP can stop on a flat plan that barely moves the pole (docs/results.md).
+    Each costs one more solve at that step."""
     tolerance: float = 1e-9
     """SLSQP's tolerance on the cost (scipy's ftol, absolute): far from the target the saturating
     cost is flat (its gradient ~1e-5 with the pole hanging), and at 1e-6 SLSQP stops at once."""
@@ -312,6 +318,7 @@ def validate(cfg: Config) -> Config:
     _check(0.0 < g.delta < 0.5, "gp_mpc.delta", f"must be in (0, 0.5), got {g.delta}")
     _check(g.horizon >= 1, "gp_mpc.horizon", f"must be at least 1, got {g.horizon}")
     _check(g.iterations >= 1, "gp_mpc.iterations", f"must be at least 1, got {g.iterations}")
+    _check(g.restarts >= 0, "gp_mpc.restarts", f"must be non-negative, got {g.restarts}")
     _check(g.tolerance > 0, "gp_mpc.tolerance", f"must be positive, got {g.tolerance}")
     if cfg.controller == "gp_mpc" and g.constrained:
         from pets.tasks import TASKS

@@ -372,6 +372,47 @@ def test_act_feeds_the_last_transition_in_and_warm_starts_from_the_shifted_plan(
     assert not np.allclose(result0.actions, 0.0) and agent.model.gp is gp
 
 
+def test_restarts_at_a_trials_first_step_apply_the_best_plan_and_draw_the_same_on_resume(monkeypatch):
+    """gp_mpc.restarts=3: the first step also solves from 3 random plans within the bounds and
+    applies the best ranked result; later steps solve once, from the shifted plan. The random
+    plans come from the seed and the episode: a new agent given the first one's state draws the
+    same next episode, and another episode draws others."""
+    import pets.control.gp_mpc as gp_mpc
+
+    gp = wall_gp(20)
+    cfg = load_config(None, ["controller=gp_mpc", "model.type=GP", "task=cartpole_pilco_wall", "gp_mpc.horizon=4",
+                             "gp_mpc.iterations=3", "gp_mpc.compile=false", "gp_mpc.restarts=3"]).gp_mpc
+    warms = []
+
+    def solve(evaluate, warm, lower, upper, iterations, tolerance):  # ranks a plan by its first action
+        warms.append(warm.copy())
+        return gp_mpc.PlanResult(warm + 0.5, False, 1, False, 1, "ok", (True, float(warm[0, 0])))
+
+    monkeypatch.setattr(gp_mpc, "solve_plan", solve)
+    lower, upper = np.array([-10.0]), np.array([10.0])
+    agent = GPMPCAgent(_Model(gp), TASKS["cartpole_pilco_wall"], cfg, lower, upper, seed=7)
+    first = agent.act(np.zeros(4))
+    assert len(warms) == 4 and np.array_equal(warms[0], np.zeros((4, 1)))  # the middle, then 3 random
+    random_plans = np.stack(warms[1:])
+    assert (np.abs(random_plans) <= 10).all() and len({p[0, 0] for p in random_plans}) == 3
+    best = max(warms, key=lambda w: w[0, 0])
+    np.testing.assert_array_equal(first, best[0] + 0.5)
+    agent.act(np.full(4, 0.01))
+    assert len(warms) == 5  # the second step: one solve
+    np.testing.assert_array_equal(warms[4], np.concatenate([best[1:], best[-1:]]) + 0.5)
+    assert agent.episode_report(np.zeros(0))[0]["gp_mpc/restart_won"] == float(best[0, 0] > 0)
+    # The next episode draws other plans; an agent restored from this one's state draws the same.
+    state = agent.state_dict()
+    agent.reset()
+    agent.act(np.zeros(4))
+    resumed = GPMPCAgent(_Model(gp), TASKS["cartpole_pilco_wall"], cfg, lower, upper, seed=7)
+    resumed.load_state_dict(state)
+    resumed.reset()
+    resumed.act(np.zeros(4))
+    np.testing.assert_array_equal(np.stack(warms[6:9]), np.stack(warms[10:13]))
+    assert not np.allclose(np.stack(warms[6:9]), random_plans)
+
+
 def test_a_tiny_gp_mpc_run_on_the_wall_completes(tmp_path):
     assert train.main(["--config", str(CONFIGS / "cartpole_pilco_wall_gpmpc.yaml"), f"run_dir={tmp_path}",
                        "trials=1", "trial_length=6", "gp_mpc.horizon=3", "gp_mpc.iterations=3", "gp_mpc.compile=false",

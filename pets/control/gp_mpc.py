@@ -23,6 +23,7 @@ trials.
 from __future__ import annotations
 
 import copy
+import math
 import time
 import warnings
 from collections.abc import Callable
@@ -342,6 +343,13 @@ class PlanResult(NamedTuple):
     evaluations: int
     """Points at which the cost and constraints were evaluated (forward passes)."""
     message: str
+    rank: tuple[bool, float] = (False, -math.inf)
+    """How good ``actions`` is, higher better: (feasible, minus its predicted cost) or, where
+    infeasible, (False, minus its worst constraint violation); compares plans of one problem."""
+
+
+def _rank(best: tuple[bool, float, np.ndarray] | None) -> tuple[bool, float]:
+    return (False, -math.inf) if best is None else (best[0], -best[1])
 
 
 def solve_plan(evaluate: Evaluation, warm: np.ndarray, lower: np.ndarray,
@@ -366,30 +374,34 @@ def solve_plan(evaluate: Evaluation, warm: np.ndarray, lower: np.ndarray,
         best = evaluations.best
         actions = x0 if best is None else best[2]
         return PlanResult(actions.reshape(shape), True, 0, False, evaluations.evaluations,
-                          f"{type(error).__name__}: {error}")
+                          f"{type(error).__name__}: {error}", _rank(best))
     x = np.clip(result.x, bounds.lb, bounds.ub)
     try:
         margins = evaluations.constraints(x)  # clipping may move x off the points evaluated
     except BREAKDOWNS as error:
         return PlanResult(evaluations.best[2].reshape(shape), True, result.nit, False, evaluations.evaluations,
-                          f"{type(error).__name__} at SLSQP's clipped end point: {error}")
+                          f"{type(error).__name__} at SLSQP's clipped end point: {error}", _rank(evaluations.best))
     feasible = not len(margins) or margins.min() >= -FEASIBILITY_TOLERANCE
     if result.success and feasible:
-        return PlanResult(x.reshape(shape), False, result.nit, False, evaluations.evaluations, result.message)
+        return PlanResult(x.reshape(shape), False, result.nit, False, evaluations.evaluations, result.message,
+                          (True, -evaluations.value))
     # Out of iterations on a feasible point is the budget of real-time MPC, not a failure; the
     # best point seen is applied either way.
     budget = result.status == SLSQP_ITERATION_LIMIT and evaluations.best[0]
     return PlanResult(evaluations.best[2].reshape(shape), not budget, result.nit,
                       result.status == SLSQP_ITERATION_LIMIT, evaluations.evaluations,
-                      result.message if feasible else f"infeasible ({result.message})")
+                      result.message if feasible else f"infeasible ({result.message})", _rank(evaluations.best))
 
 
 class GPMPCAgent:
     """Plans with ``solve_plan`` at every step, warm-started from the last plan shifted by one
     step (its last action repeated); every observed transition enters the GP's posterior at
-    once. Each episode starts from the model as the trainer fitted it."""
+    once. Each episode starts from the model as the trainer fitted it. At an episode's first
+    step, with ``cfg.restarts``, SLSQP also starts from that many random plans (uniform in the
+    action bounds, drawn from ``seed`` and the episode's number, so a resumed run draws the
+    same) and the best result (``PlanResult.rank``) is applied."""
 
-    def __init__(self, model, task: Task, cfg: GPMPCConfig, lower: np.ndarray, upper: np.ndarray):
+    def __init__(self, model, task: Task, cfg: GPMPCConfig, lower: np.ndarray, upper: np.ndarray, seed: int = 0):
         if task.saturating_cost is None:
             raise ValueError(f"task {task.name!r} has no analytic saturating cost: GP-MPC needs one")
         self.model, self.task, self.cfg = model, task, cfg
@@ -397,13 +409,16 @@ class GPMPCAgent:
         self.middle = (self.lower + self.upper) / 2
         self.chained = ChainedEvaluation(task, cfg.variant, cfg.delta, cfg.constrained)
         self.failures_total = 0
+        self.seed, self.episodes = seed, 0
         self.reset()
 
     def reset(self) -> None:
         self.gp: ExactGP | None = getattr(self.model, "gp", None)
         self.plan = np.tile(self.middle, (self.cfg.horizon, 1))
         self.previous: tuple[np.ndarray, np.ndarray] | None = None  # (obs, action) awaiting its outcome
-        self.episode = {"failures": 0, "iteration_limits": 0, "steps": 0, "iterations": 0, "solve_s": 0.0}
+        self.episode = {"failures": 0, "iteration_limits": 0, "steps": 0, "iterations": 0, "solve_s": 0.0,
+                        "restart_won": 0}
+        self.episodes += 1
 
     def update(self, data) -> dict[str, float]:
         """Nothing to search between trials: the plan is made afresh on the fitted GP at every step."""
@@ -438,6 +453,14 @@ class GPMPCAgent:
                                                                       cfg.delta, cfg.constrained))
         with torch.enable_grad():
             result = solve_plan(evaluate, self.plan, self.lower, self.upper, cfg.iterations, cfg.tolerance)
+            if self.episode["steps"] == 0 and cfg.restarts:
+                rng = np.random.default_rng([self.seed, self.episodes])
+                for _ in range(cfg.restarts):
+                    warm = rng.uniform(self.lower, self.upper, size=self.plan.shape)
+                    other = solve_plan(evaluate, warm, self.lower, self.upper, cfg.iterations, cfg.tolerance)
+                    if other.rank > result.rank:
+                        result = other
+                        self.episode["restart_won"] = 1
         self.episode["solve_s"] += time.perf_counter() - started
         self.episode["steps"] += 1
         self.episode["iterations"] += result.iterations
@@ -458,14 +481,16 @@ class GPMPCAgent:
         return {"gp_mpc/solver_failures": float(self.episode["failures"]),
                 "gp_mpc/solver_failures_total": float(self.failures_total),
                 "gp_mpc/iteration_limits": float(self.episode["iteration_limits"]),
+                "gp_mpc/restart_won": float(self.episode["restart_won"]),
                 "gp_mpc/iterations_mean": self.episode["iterations"] / steps,
                 "gp_mpc/solve_s_per_step": self.episode["solve_s"] / steps,
                 "gp_mpc/eager_fallbacks_total": float(self.chained.eager_fallbacks)}, {}
 
     def state_dict(self) -> dict[str, Any]:
-        """Between trials only the failure count outlives an episode (the plan and the GP's
-        in-trial points are reset with it)."""
-        return {"failures_total": self.failures_total}
+        """Between trials only the failure count and the episodes begun outlive an episode (the
+        plan and the GP's in-trial points are reset with it)."""
+        return {"failures_total": self.failures_total, "episodes": self.episodes}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.failures_total = int(state["failures_total"])
+        self.episodes = int(state.get("episodes", self.episodes))  # checkpoints before restarts: the count now
