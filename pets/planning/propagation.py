@@ -38,16 +38,14 @@ from pets.tasks import Task
 class Outcome(NamedTuple):
     returns: Tensor
     """Each candidate's mean return over its particles ``[pop]``."""
-    violation: Tensor | None
-    """Each candidate's fraction of particles that broke a state constraint at some step of the
-    horizon ``[pop]`` (its empirical violation probability); None where not asked for."""
-    violation_by_step: Tensor | None = None
-    """The same fraction counted up to each step ``[pop, horizon]`` (non-decreasing along the
-    horizon; its last column is ``violation``); None where not asked for."""
+    violation_by_step: Tensor | None
+    """Each candidate's fraction of particles that had broken a state constraint by each step
+    ``[pop, horizon]`` (non-decreasing along the horizon); None where not asked for."""
 
-
-def _outcome(returns: Tensor, violation_by_step: Tensor | None) -> Outcome:
-    return Outcome(returns, None if violation_by_step is None else violation_by_step[..., -1], violation_by_step)
+    @property
+    def violation(self) -> Tensor | None:
+        """The fraction over the whole horizon ``[pop]`` (the empirical violation probability)."""
+        return None if self.violation_by_step is None else self.violation_by_step[..., -1]
 
 
 @torch.no_grad()
@@ -85,8 +83,9 @@ def trajectory_outcomes(task: Task, states: Tensor, actions: Tensor, learned: Te
     ``[horizon, *batch, k]`` (the model's extra outputs, if any) -> returns ``[*batch]`` and
     violations ``[*batch, horizon]`` (up to and including each step) or None. A step's reward
     counts if no earlier step terminated (the terminal step's own reward counts); each step
-    after the termination counts ``task.reward_after_termination``. Violations are judged on the states reached
-    (``states[1:]``: the current state is given), up to and including the terminal step.
+    after the termination counts ``task.reward_after_termination``. Violations are judged on
+    the states reached (``states[1:]``: the current state is given), up to and including the
+    terminal step.
     """
     extra = 0
     if model is not None and model.learned_reward:
@@ -169,7 +168,7 @@ def _ts_inf_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tenso
         values = torch.empty(members * per_member, *rest, dtype=grid_values.dtype, device=device)
         values[assignment] = grid_values.reshape(-1, *rest)
         return values
-    return _outcome(*(_per_candidate(flat(v), pop, particles) for v in outcome))
+    return Outcome(*(_per_candidate(flat(v), pop, particles) for v in outcome))
 
 
 def _ts1_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
@@ -197,7 +196,7 @@ def _ts1_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
         states.append(next_state)
         extras.append(extra)
     outcome = trajectory_outcomes(task, torch.stack(states), flat_actions, _stack_extras(extras), model, violations)
-    return _outcome(*(_per_candidate(v, pop, particles) for v in outcome))
+    return Outcome(*(_per_candidate(v, pop, particles) for v in outcome))
 
 
 def _expectation_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor,
@@ -213,7 +212,7 @@ def _expectation_returns(model: PlanningView, task: Task, obs: Tensor, actions: 
         next_state, extra = model.advance(states[-1], mean.mean(0))
         states.append(next_state)
         extras.append(extra)
-    return _outcome(*trajectory_outcomes(task, torch.stack(states), step_actions, _stack_extras(extras), model,
+    return Outcome(*trajectory_outcomes(task, torch.stack(states), step_actions, _stack_extras(extras), model,
                                         violations))
 
 
@@ -252,7 +251,7 @@ def _mixture_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tens
         states.append(next_state)
         extras.append(extra)
     outcome = trajectory_outcomes(task, torch.stack(states), step_actions, _stack_extras(extras), model, violations)
-    return _outcome(*(_per_candidate(v, pop, particles) for v in outcome))
+    return Outcome(*(_per_candidate(v, pop, particles) for v in outcome))
 
 
 def _distribution_sampling_returns(model: PlanningView, task: Task, obs: Tensor, actions: Tensor, particles: int,
