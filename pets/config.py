@@ -124,6 +124,17 @@ class ICEMConfig:
 
 
 @dataclass(frozen=True)
+class RefineConfig:
+    steps: int = 0
+    """Adam steps of gradient ascent on the optimiser's plan (and iCEM's elites), through the
+    model with the particles' randomness fixed, after sampling (pets.planning.refine; after
+    Bharadhwaj et al., 2020); the refined plans are scored as candidates and executed only if
+    they score higher. 0: off."""
+    lr: float = 0.05
+    """Adam's step size, in units of half the action range."""
+
+
+@dataclass(frozen=True)
 class MPPIConfig:
     temperature: float = 1.0
     """lambda: candidates are weighted by softmax(return / temperature), in the task's return units."""
@@ -173,6 +184,8 @@ class PlannerConfig:
     """Keys of planner.optimizer=icem only."""
     mppi: MPPIConfig = field(default_factory=MPPIConfig)
     """Keys of planner.optimizer=mppi only (it also uses population and iterations)."""
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    """Gradient refinement of the sampled plan, for any optimiser (off by default)."""
 
 
 @dataclass(frozen=True)
@@ -375,6 +388,8 @@ def validate(cfg: Config) -> Config:
                f"task {cfg.task!r} declares no state constraints; use a constrained task ("
                + ", ".join(name for name, task in TASKS.items() if task.constraints) + ") or set it to false")
     _check(p.mppi.temperature > 0, "planner.mppi.temperature", "must be positive")
+    _check(p.refine.steps >= 0, "planner.refine.steps", f"must be non-negative, got {p.refine.steps}")
+    _check(p.refine.lr > 0, "planner.refine.lr", f"must be positive, got {p.refine.lr}")
     _check(p.mppi.noise_std > 0, "planner.mppi.noise_std", "must be positive")
     _check(p.mppi.smoothing_window >= 1 and p.mppi.smoothing_window % 2 == 1, "planner.mppi.smoothing_window",
            f"must be odd and at least 1, got {p.mppi.smoothing_window}")

@@ -1,8 +1,10 @@
-"""Score a trained run: ``python -m pets.evaluate RUN_DIR --episodes N [--video out.mp4]``.
+"""Score a trained run: ``python -m pets.evaluate RUN_DIR --episodes N [--video out.mp4] [planner.KEY=VALUE ...]``.
 
 Loads the run's config and its last good checkpoint, runs ``N`` fresh episodes of its controller (their
 data is not kept), and prints the mean and standard deviation of the return (and the success
 rate on goal tasks). ``--video`` writes the first episode as MP4 (or GIF, by extension).
+``planner.*`` overrides plan with the trained model under other planner settings (e.g.
+``planner.iterations=8``); other keys would not match the checkpoint and are refused.
 """
 
 from __future__ import annotations
@@ -23,12 +25,18 @@ from pets.tasks import UnsupportedTaskError, get_task
 from pets.video import close_env
 
 
-def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | None = None) -> dict[str, float]:
-    """Mean and std of the return over ``episodes`` episodes from env seeds ``seed, seed + 1, ...``."""
+def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | None = None,
+             overrides: list[str] | tuple[str, ...] = ()) -> dict[str, float]:
+    """Mean and std of the return over ``episodes`` episodes from env seeds ``seed, seed + 1, ...``,
+    with the run's config changed by ``overrides`` (``planner.KEY=VALUE`` only)."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.yaml").is_file():
         raise ConfigError(f"{run_dir} is not a run directory (no config.yaml)")
-    cfg = load_config(run_dir / "config.yaml", ["progress=false"])
+    for override in overrides:
+        if not override.startswith("planner."):
+            raise ConfigError(f"{override!r}: only planner.* keys can change at evaluation (the model and task are "
+                              "the checkpoint's)")
+    cfg = load_config(run_dir / "config.yaml", ["progress=false", *overrides])
     task = get_task(cfg.task)
     state, checkpoint = load_latest_checkpoint(run_dir)
     parts = build(cfg, task, render=video is not None)  # env, model and agent as training built them
@@ -77,17 +85,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=10_000, help="env seed of the first episode")
     parser.add_argument("--video", type=Path, help="write the first episode to this .mp4 or .gif")
     parser.add_argument("--json", type=Path, help="also write the results here")
-    args = parser.parse_args(argv)
+    parser.add_argument("overrides", nargs="*", metavar="planner.KEY=VALUE",
+                        help="plan with other planner settings")
+    args = parser.parse_intermixed_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     try:
-        summary = evaluate(args.run_dir, args.episodes, args.seed, args.video)
+        summary = evaluate(args.run_dir, args.episodes, args.seed, args.video, args.overrides)
     except (ConfigError, UnsupportedTaskError, CheckpointError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
     print(f"{args.run_dir} ({summary['checkpoint']}, {summary['trained_trials']} trials trained)")
     print(f"return over {args.episodes} episodes: {summary['return_mean']:.2f} +- {summary['return_std']:.2f}"
-          + (f"   success rate {summary['success_rate']:.2f}" if "success_rate" in summary else ""))
+          + (f"   success rate {summary['success_rate']:.2f} at the end, {summary['success_ever_rate']:.2f} at any step"
+             if "success_rate" in summary else "")
+          + (f"   violation rate {summary['violation_rate']:.2f}" if "violation_rate" in summary else ""))
     if "video" in summary:
         print(f"video: {summary['video']}")
     if args.json:

@@ -42,6 +42,18 @@ def test_evaluate_reports_mean_and_std_and_writes_a_video(trained_run, tmp_path,
     assert again["returns"] == summary["returns"]
 
 
+def test_evaluate_plans_under_planner_overrides_and_refuses_other_keys(trained_run, capsys):
+    """The trained model under another planner: a horizon of 1 plans differently (other returns
+    from the same seeds); a model key cannot change at evaluation."""
+    base = evaluate.evaluate(trained_run, episodes=2)
+    short = evaluate.evaluate(trained_run, episodes=2, overrides=["planner.horizon=1"])
+    assert short["returns"] != base["returns"]
+    assert evaluate.main([str(trained_run), "--episodes", "1", "model.hidden_size=8"]) == 2
+    assert "only planner.* keys" in capsys.readouterr().err
+    assert evaluate.main([str(trained_run), "--episodes", "1", "planner.horizn=3"]) == 2
+    assert "planner.horizn" in capsys.readouterr().err
+
+
 def test_evaluate_without_a_checkpoint_is_one_error(tmp_path, capsys):
     (tmp_path / "config.yaml").write_text(DEBUG.read_text())
     assert evaluate.main([str(tmp_path)]) == 2

@@ -16,6 +16,7 @@ from pets.models.base import DynamicsModel
 from pets.planning import OPTIMIZERS
 from pets.planning.chance import feasibility_first_scores, is_feasible
 from pets.planning.propagation import rollout_outcomes
+from pets.planning.refine import fixed_draw_returns, refine_sequences
 from pets.tasks import Task
 
 
@@ -124,15 +125,36 @@ class MPCAgent:
         plan = OPTIMIZERS[cfg.optimizer](objective, self.mean, self.initial_std, self.lower, self.upper, cfg=cfg,
                                          generator=self.generator, warm=self.previous_elites)
         self.previous_elites = None if plan.warm is None else self._shift(plan.warm)
+        solution = plan.solution
         if cfg.chance_constraint and best:
             # CEM's elite mean and MPPI's weighted sequence are never scored themselves, and an
             # average of safe plans need not be safe: execute it if it is feasible, else the best
             # candidate scored where that one is feasible or (none is) violates less.
             best_score, best_sequence = best["score"], best["sequence"]
-            solution_score = objective(plan.solution[None])[0]
+            solution_score = objective(solution[None])[0]
             if not is_feasible(solution_score) and (is_feasible(best_score) or solution_score < best_score):
-                return best_sequence
-        return plan.solution
+                solution = best_sequence
+        if cfg.refine.steps:
+            solution = self._refine(obs, solution, plan.warm, objective)
+        return solution
+
+    def _refine(self, obs: np.ndarray, solution: Tensor, elites: Tensor | None,
+                objective: Callable[[Tensor], Tensor]) -> Tensor:
+        """Of ``solution [horizon, act]`` and the refinements (``pets.planning.refine``) of it and
+        of ``elites [k, horizon, act]``, the one ``objective`` scores highest (one batch, fresh
+        particles: a refinement that gained on its fixed draws alone, or crossed the chance
+        constraint, loses to the plan it came from)."""
+        cfg = self.cfg
+        state = torch.as_tensor(obs, dtype=torch.float32, device=self.model.device)
+        seed = int(torch.randint(2**62, (1,), generator=self.generator, device=self.generator.device))
+        # float32 whatever planner.precision: the gradients are the point here, not the speed
+        returns = fixed_draw_returns(self.model.planning_view(torch.float32), self.task, state,
+                                     mode=cfg.propagation, particles=cfg.particles, seed=seed)
+        starts = solution[None] if elites is None else torch.cat([solution[None], elites])
+        refined = refine_sequences(returns, starts, self.lower, self.upper, steps=cfg.refine.steps,
+                                   lr=cfg.refine.lr)
+        choices = torch.cat([solution[None], refined])
+        return choices[objective(choices).argmax()]
 
     def _shift(self, sequences: Tensor) -> Tensor:
         """Drop the first step of ``[..., horizon, act]`` sequences; append the middle of the action range."""
