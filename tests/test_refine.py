@@ -78,13 +78,18 @@ PEAKED = Task("peaked", "none", lambda o, a, n: -((n[..., 0] - PEAK) ** 2) * 100
 
 def test_refinement_makes_a_coarse_sampled_plan_precise():
     """A small CEM (16 candidates, 2 iterations) ends near the best plan; refinement on top of
-    it ends on it, and the agent executes the refined plan (a higher return)."""
+    it ends on it, and the agent executes the refined plan (a higher return) and reports so."""
     plans = {}
     for steps in (0, 100):
         cfg = PlannerConfig(optimizer="cem", horizon=4, population=16, elites=4, iterations=2,
                             propagation="ts_inf", particles=1, refine=RefineConfig(steps=steps, lr=0.05))
         agent = MPCAgent(PointMass(), PEAKED, cfg, np.array([-1.0]), np.array([1.0]), torch.Generator().manual_seed(0))
         plans[steps] = agent.plan(np.zeros(1))[:, 0]
+        report = agent.episode_report(np.zeros((1, 1)))[0]
+        if steps:  # the refined plan was executed, and it predicted more return than the sampled one
+            assert report["planner/refined_fraction"] == 1.0 and report["planner/refine_return_gain"] > 0
+        else:
+            assert report == {}
     best = torch.tensor([PEAK, 0.0, 0.0, 0.0])
 
     def plan_return(plan):

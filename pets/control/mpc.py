@@ -71,12 +71,15 @@ class MPCAgent:
         self.dtype = planning_dtype(cfg.precision, device)
         self.mean = self.middle.clone()
         self.previous_elites: Tensor | None = None
+        self.refined = {"steps": 0, "won": 0, "gain": 0.0, "gain_steps": 0}
+        """This episode's refinement counts (``planner.refine``), for ``episode_report``."""
         self.candidates_evaluated = 0
         """Action sequences scored so far (each ``horizon`` model steps x particles)."""
 
     def reset(self) -> None:
         self.mean = self.middle.clone()
         self.previous_elites = None
+        self.refined = {"steps": 0, "won": 0, "gain": 0.0, "gain_steps": 0}
 
     def update(self, data) -> dict[str, float]:
         """Nothing to improve between trials: MPC plans afresh on the model at every step."""
@@ -154,7 +157,24 @@ class MPCAgent:
         refined = refine_sequences(returns, starts, self.lower, self.upper, steps=cfg.refine.steps,
                                    lr=cfg.refine.lr)
         choices = torch.cat([solution[None], refined])
-        return choices[objective(choices).argmax()]
+        scores = objective(choices)
+        chosen = int(scores.argmax())
+        self.refined["steps"] += 1
+        self.refined["won"] += chosen > 0
+        if is_feasible(scores[0]) and torch.isfinite(scores[0]):  # a return gain (no feasibility jump)
+            self.refined["gain"] += (scores[chosen] - scores[0]).item()
+            self.refined["gain_steps"] += 1
+        return choices[chosen]
+
+    def episode_report(self, observed: np.ndarray) -> tuple[dict[str, float], dict[str, Any]]:
+        """After a trial, with ``planner.refine``: the fraction of steps at which a refined plan
+        was executed, and the mean gain of the executed plan's predicted return over the unrefined
+        one's (steps where the unrefined one was feasible)."""
+        if not self.cfg.refine.steps:
+            return {}, {}
+        steps = max(self.refined["steps"], 1)
+        return {"planner/refined_fraction": self.refined["won"] / steps,
+                "planner/refine_return_gain": self.refined["gain"] / max(self.refined["gain_steps"], 1)}, {}
 
     def _shift(self, sequences: Tensor) -> Tensor:
         """Drop the first step of ``[..., horizon, act]`` sequences; append the middle of the action range."""
