@@ -69,11 +69,12 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
                                                                               for r in results]))}
     if written is not None:
         summary["video"] = str(written)
-    if "eval/success" in results[0]:
-        summary["success_rate"] = float(np.mean([r["eval/success"] for r in results]))
-        summary["success_ever_rate"] = float(np.mean([r["eval/success_ever"] for r in results]))
-    if "eval/violation" in results[0]:
-        summary["violation_rate"] = float(np.mean([r["eval/violation"] for r in results]))
+    for key, episodes, rate in (("eval/success", "successes", "success_rate"),
+                                ("eval/success_ever", "successes_ever", "success_ever_rate"),
+                                ("eval/violation", "violations", "violation_rate")):
+        if key in results[0]:  # per episode, and the rate over them
+            summary[episodes] = [float(r[key]) for r in results]
+            summary[rate] = float(np.mean(summary[episodes]))
     return summary
 
 

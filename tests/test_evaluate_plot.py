@@ -86,3 +86,25 @@ def test_plot_groups_seeds_and_draws_mean_and_spread(tmp_path, capsys):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "2 runs, final eval/return 30.00" in capsys.readouterr().out
     assert plot.main([str(tmp_path / "missing")]) == 2
+
+
+def test_trained_planner_pools_every_run_s_episodes_per_variant(trained_run, tmp_path, monkeypatch, capsys):
+    """benchmarks/trained_planner.py: each variant runs the same episodes (env seeds) of every run;
+    its row's figures are the means over all of them, and the default variant is the run's own."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import trained_planner
+
+    monkeypatch.setattr(sys, "argv", ["trained_planner.py", str(trained_run), str(trained_run), "--episodes", "2",
+                                      "--variant", "default", "--variant", "planner.horizon=1",
+                                      "--out", str(tmp_path)])
+    trained_planner.main()
+    rows = json.loads((tmp_path / "trained_planner.json").read_text())["rows"]
+    assert [row["variant"] for row in rows] == ["default", "planner.horizon=1"]
+    for row in rows:
+        returns = [r for run in row["runs"] for r in run["returns"]]
+        assert row["episodes"] == 4 and row["return_mean"] == pytest.approx(np.mean(returns))
+    assert rows[0]["runs"][0]["returns"] == evaluate.evaluate(trained_run, episodes=2)["returns"]
+    assert rows[1]["runs"][0]["returns"] != rows[0]["runs"][0]["returns"]
+    assert "planner.horizon=1" in capsys.readouterr().out
