@@ -85,6 +85,8 @@ def main() -> None:
         if any(not item.startswith("planner.") for item in overrides):
             parser.error(f"--variant {variant!r}: only planner.* keys may vary")
         cfg = load_config(args.config, overrides)
+        if cfg.planner.refine.steps:
+            parser.error("planner.refine differentiates through the model: the simulator here has no gradients")
         task = get_task(cfg.task)
         # The simulator is the model: observations must be its state (no sensor noise).
         env = task.make_env(noise_free=True)

@@ -1,6 +1,6 @@
 """What would another planner have scored with the same trained models?
 
-    python benchmarks/trained_planner.py RUN_DIR [RUN_DIR ...] --episodes 3 \
+    python benchmarks/trained_planner.py RUN_DIR [RUN_DIR ...] --episodes 3 --threads 1 \
         --variant default --variant planner.refine.steps=10 --out OUT
 
 Loads each run's last good checkpoint (``pets.evaluate``) and runs ``--episodes`` fresh episodes
@@ -47,6 +47,7 @@ def main() -> None:
                         help='space-separated planner.* overrides, or "default"; repeatable')
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=10_000, help="env seed of every run's first episode")
+    parser.add_argument("--threads", type=int, help="torch threads (default: the runs' own setting)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "trained_planner")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -57,7 +58,8 @@ def main() -> None:
 
     rows: list[dict] = []
     for variant in variants:
-        overrides = [] if variant == "default" else variant.split()
+        overrides = ([] if variant == "default" else variant.split()) + (
+            [] if args.threads is None else [f"threads={args.threads}"])
         results = []
         for run_dir in args.run_dirs:
             result = evaluate(run_dir, args.episodes, args.seed, overrides=overrides)
@@ -70,7 +72,8 @@ def main() -> None:
                 indent=1))
         rows.append({"variant": variant, "runs": results, **summarise(results)})
 
-    print(f"\n{'variant (the runs trained models)':<40} {'episodes':>8} {'return':>8} {'success':>8} {'any time':>8} "
+    heading = "variant (the runs' trained models)"
+    print(f"\n{heading:<40} {'episodes':>8} {'return':>8} {'success':>8} {'any time':>8} "
           f"{'violation':>9} {'ms/step':>8}")
     for row in rows:
         print(f"{row['variant']:<40} {row['episodes']:>8} {row['return_mean']:>8.2f} {row['success_rate']:>8.2f} "

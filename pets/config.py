@@ -388,13 +388,13 @@ def validate(cfg: Config) -> Config:
                f"task {cfg.task!r} declares no state constraints; use a constrained task ("
                + ", ".join(name for name, task in TASKS.items() if task.constraints) + ") or set it to false")
     _check(p.mppi.temperature > 0, "planner.mppi.temperature", "must be positive")
-    _check(p.refine.steps >= 0, "planner.refine.steps", f"must be non-negative, got {p.refine.steps}")
-    _check(p.refine.lr > 0, "planner.refine.lr", f"must be positive, got {p.refine.lr}")
     _check(p.mppi.noise_std > 0, "planner.mppi.noise_std", "must be positive")
     _check(p.mppi.smoothing_window >= 1 and p.mppi.smoothing_window % 2 == 1, "planner.mppi.smoothing_window",
            f"must be odd and at least 1, got {p.mppi.smoothing_window}")
     _check(0 <= p.mppi.smoothing_order < p.mppi.smoothing_window or p.mppi.smoothing_window == 1,
            "planner.mppi.smoothing_order", "must be non-negative and below planner.mppi.smoothing_window")
+    _check(p.refine.steps >= 0, "planner.refine.steps", f"must be non-negative, got {p.refine.steps}")
+    _check(p.refine.lr > 0, "planner.refine.lr", f"must be positive, got {p.refine.lr}")
     for key, value in [("model.ensemble_size", m.ensemble_size), ("model.hidden_size", m.hidden_size),
                        ("model.num_layers", m.num_layers), ("model.batch_size", m.batch_size),
                        ("model.max_epochs", m.max_epochs), ("model.patience", m.patience),

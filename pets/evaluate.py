@@ -4,7 +4,8 @@ Loads the run's config and its last good checkpoint, runs ``N`` fresh episodes o
 data is not kept), and prints the mean and standard deviation of the return (and the success
 rate on goal tasks). ``--video`` writes the first episode as MP4 (or GIF, by extension).
 ``planner.*`` overrides plan with the trained model under other planner settings (e.g.
-``planner.iterations=8``); other keys would not match the checkpoint and are refused.
+``planner.iterations=8``; MPC runs), ``threads=N`` and ``device=...`` say where; other keys would
+not match the checkpoint and are refused.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,19 +26,26 @@ from pets.rollout import FrameRecorder, run_episode, scratch_buffer
 from pets.tasks import UnsupportedTaskError, get_task
 from pets.video import close_env
 
+EVALUATION_KEYS = ("planner.", "threads=", "device=", "progress=")
+"""What an evaluation may change in the run's config: how it plans and where it runs."""
+
 
 def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | None = None,
-             overrides: list[str] | tuple[str, ...] = ()) -> dict[str, float]:
+             overrides: list[str] | tuple[str, ...] = ()) -> dict[str, Any]:
     """Mean and std of the return over ``episodes`` episodes from env seeds ``seed, seed + 1, ...``,
-    with the run's config changed by ``overrides`` (``planner.KEY=VALUE`` only)."""
+    with the run's config changed by ``overrides`` (``planner.KEY=VALUE``, ``threads=N``, ``device=...``,
+    ``progress=...``)."""
     run_dir = Path(run_dir)
     if not (run_dir / "config.yaml").is_file():
         raise ConfigError(f"{run_dir} is not a run directory (no config.yaml)")
     for override in overrides:
-        if not override.startswith("planner."):
-            raise ConfigError(f"{override!r}: only planner.* keys can change at evaluation (the model and task are "
-                              "the checkpoint's)")
+        if not override.startswith(EVALUATION_KEYS):
+            raise ConfigError(f"{override!r}: only planner.*, threads, device and progress can change at evaluation "
+                              "(the model and task are the checkpoint's)")
     cfg = load_config(run_dir / "config.yaml", ["progress=false", *overrides])
+    if cfg.controller != "mpc" and any(override.startswith("planner.") for override in overrides):
+        raise ConfigError(f"planner.* overrides: this run's controller is {cfg.controller!r}, which does not plan "
+                          "with the MPC planner")
     task = get_task(cfg.task)
     state, checkpoint = load_latest_checkpoint(run_dir)
     parts = build(cfg, task, render=video is not None)  # env, model and agent as training built them
@@ -69,12 +78,12 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
                                                                               for r in results]))}
     if written is not None:
         summary["video"] = str(written)
-    for key, episodes, rate in (("eval/success", "successes", "success_rate"),
-                                ("eval/success_ever", "successes_ever", "success_ever_rate"),
-                                ("eval/violation", "violations", "violation_rate")):
+    for key, per_episode, rate in (("eval/success", "successes", "success_rate"),
+                                   ("eval/success_ever", "successes_ever", "success_ever_rate"),
+                                   ("eval/violation", "violations", "violation_rate")):
         if key in results[0]:  # per episode, and the rate over them
-            summary[episodes] = [float(r[key]) for r in results]
-            summary[rate] = float(np.mean(summary[episodes]))
+            summary[per_episode] = [float(r[key]) for r in results]
+            summary[rate] = float(np.mean(summary[per_episode]))
     return summary
 
 

@@ -49,7 +49,7 @@ def test_evaluate_plans_under_planner_overrides_and_refuses_other_keys(trained_r
     short = evaluate.evaluate(trained_run, episodes=2, overrides=["planner.horizon=1"])
     assert short["returns"] != base["returns"]
     assert evaluate.main([str(trained_run), "--episodes", "1", "model.hidden_size=8"]) == 2
-    assert "only planner.* keys" in capsys.readouterr().err
+    assert "only planner.*, threads" in capsys.readouterr().err
     assert evaluate.main([str(trained_run), "--episodes", "1", "planner.horizn=3"]) == 2
     assert "planner.horizn" in capsys.readouterr().err
 
@@ -93,11 +93,11 @@ def test_trained_planner_pools_every_run_s_episodes_per_variant(trained_run, tmp
     its row's figures are the means over all of them, and the default variant is the run's own."""
     import sys
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
     import trained_planner
 
     monkeypatch.setattr(sys, "argv", ["trained_planner.py", str(trained_run), str(trained_run), "--episodes", "2",
-                                      "--variant", "default", "--variant", "planner.horizon=1",
+                                      "--variant", "default", "--variant", "planner.horizon=1", "--threads", "1",
                                       "--out", str(tmp_path)])
     trained_planner.main()
     rows = json.loads((tmp_path / "trained_planner.json").read_text())["rows"]

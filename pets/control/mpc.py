@@ -69,17 +69,15 @@ class MPCAgent:
         self.initial_std = ((self.upper - self.lower) / 4).expand(cfg.horizon, -1)
         self.middle = ((self.upper + self.lower) / 2).expand(cfg.horizon, -1)
         self.dtype = planning_dtype(cfg.precision, device)
-        self.mean = self.middle.clone()
-        self.previous_elites: Tensor | None = None
-        self.refined = {"steps": 0, "won": 0, "gain": 0.0, "gain_steps": 0}
-        """This episode's refinement counts (``planner.refine``), for ``episode_report``."""
+        self.reset()  # the warm start and the episode's refinement counts
         self.candidates_evaluated = 0
         """Action sequences scored so far (each ``horizon`` model steps x particles)."""
 
     def reset(self) -> None:
         self.mean = self.middle.clone()
-        self.previous_elites = None
+        self.previous_elites: Tensor | None = None
         self.refined = {"steps": 0, "won": 0, "gain": 0.0, "gain_steps": 0}
+        """This episode's refinement counts (``planner.refine``), for ``episode_report``."""
 
     def update(self, data) -> dict[str, float]:
         """Nothing to improve between trials: MPC plans afresh on the model at every step."""
@@ -99,17 +97,16 @@ class MPCAgent:
         candidates keep it and infeasible ones rank below them, ``cfg.infeasible_order``)."""
         state = torch.as_tensor(obs, dtype=torch.float32, device=self.model.device)
         view = self.model.planning_view(self.dtype)
-        cfg = self.cfg
+        return lambda candidates: self._scores(view, state, candidates, self.generator)
 
-        def objective(candidates: Tensor) -> Tensor:
-            outcome = rollout_outcomes(view, self.task, state, candidates, mode=cfg.propagation,
-                                       particles=cfg.particles, generator=self.generator,
-                                       violations=cfg.chance_constraint)
-            if outcome.violation is None:
-                return outcome.returns
-            by = outcome.violation_by_step if cfg.infeasible_order == "safe_steps" else outcome.violation
-            return feasibility_first_scores(outcome.returns, by, cfg.delta)
-        return objective
+    def _scores(self, view, state: Tensor, candidates: Tensor, generator: torch.Generator) -> Tensor:
+        cfg = self.cfg
+        outcome = rollout_outcomes(view, self.task, state, candidates, mode=cfg.propagation, particles=cfg.particles,
+                                   generator=generator, violations=cfg.chance_constraint)
+        if outcome.violation is None:
+            return outcome.returns
+        by = outcome.violation_by_step if cfg.infeasible_order == "safe_steps" else outcome.violation
+        return feasibility_first_scores(outcome.returns, by, cfg.delta)
 
     def plan(self, obs: np.ndarray) -> Tensor:
         """The planned action sequence ``[horizon, act_dim]`` from ``obs [obs_dim]`` (for iCEM this
@@ -138,38 +135,43 @@ class MPCAgent:
             if not is_feasible(solution_score) and (is_feasible(best_score) or solution_score < best_score):
                 solution = best_sequence
         if cfg.refine.steps:
-            solution = self._refine(obs, solution, plan.warm, objective)
+            solution = self._refine(obs, solution, plan.warm)
         return solution
 
-    def _refine(self, obs: np.ndarray, solution: Tensor, elites: Tensor | None,
-                objective: Callable[[Tensor], Tensor]) -> Tensor:
+    def _refine(self, obs: np.ndarray, solution: Tensor, elites: Tensor | None) -> Tensor:
         """Of ``solution [horizon, act]`` and the refinements (``pets.planning.refine``) of it and
-        of ``elites [k, horizon, act]``, the one ``objective`` scores highest (one batch, fresh
-        particles: a refinement that gained on its fixed draws alone, or crossed the chance
-        constraint, loses to the plan it came from)."""
+        of ``elites [k, horizon, act]``, the one that scores highest on draws common to all of
+        them (each scored alone from the same seed: the same members and noise for every plan),
+        independent of the draws the refinement ascended on. All in float32, whatever
+        ``planner.precision``: the gains sought are smaller than bfloat16's rounding."""
         cfg = self.cfg
         state = torch.as_tensor(obs, dtype=torch.float32, device=self.model.device)
-        seed = int(torch.randint(2**62, (1,), generator=self.generator, device=self.generator.device))
-        # float32 whatever planner.precision: the gradients are the point here, not the speed
-        returns = fixed_draw_returns(self.model.planning_view(torch.float32), self.task, state,
-                                     mode=cfg.propagation, particles=cfg.particles, seed=seed)
-        starts = solution[None] if elites is None else torch.cat([solution[None], elites])
-        refined = refine_sequences(returns, starts, self.lower, self.upper, steps=cfg.refine.steps,
-                                   lr=cfg.refine.lr)
+        view = self.model.planning_view(torch.float32)
+        device = self.generator.device
+        refine_seed, compare_seed = torch.randint(2**62, (2,), generator=self.generator, device=device).tolist()
+        returns = fixed_draw_returns(view, self.task, state, mode=cfg.propagation, particles=cfg.particles,
+                                     seed=refine_seed)
+        starts = solution[None]
+        if elites is not None:  # iCEM executes its best candidate, usually also its first elite
+            starts = torch.cat([starts, elites[~(elites == solution).flatten(1).all(1)]])
+        refined = refine_sequences(returns, starts, self.lower, self.upper, steps=cfg.refine.steps, lr=cfg.refine.lr)
         choices = torch.cat([solution[None], refined])
-        scores = objective(choices)
+        scores = torch.cat([self._scores(view, state, choice[None], torch.Generator(device).manual_seed(compare_seed))
+                            for choice in choices])
+        self.candidates_evaluated += len(choices)
         chosen = int(scores.argmax())
         self.refined["steps"] += 1
         self.refined["won"] += chosen > 0
-        if is_feasible(scores[0]) and torch.isfinite(scores[0]):  # a return gain (no feasibility jump)
-            self.refined["gain"] += (scores[chosen] - scores[0]).item()
+        if is_feasible(scores[:2]).all() and torch.isfinite(scores[:2]).all():  # the solution against its refinement
+            self.refined["gain"] += (scores[1] - scores[0]).item()
             self.refined["gain_steps"] += 1
         return choices[chosen]
 
     def episode_report(self, observed: np.ndarray) -> tuple[dict[str, float], dict[str, Any]]:
         """After a trial, with ``planner.refine``: the fraction of steps at which a refined plan
-        was executed, and the mean gain of the executed plan's predicted return over the unrefined
-        one's (steps where the unrefined one was feasible)."""
+        was executed, and the mean over steps of the predicted return of the solution's own
+        refinement less the solution's (on the common draws, where both were feasible: negative
+        where refinement fitted its own draws rather than the model)."""
         if not self.cfg.refine.steps:
             return {}, {}
         steps = max(self.refined["steps"], 1)

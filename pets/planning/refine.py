@@ -8,9 +8,11 @@ to the nearby optimum. The return is that of the planner's own propagation with 
 randomness held fixed (the same ensemble members and noise draws at every step, common random
 numbers), so that the steps ascend one smooth function rather than chase fresh noise.
 
-The refined plans are then scored as candidates like any other (``pets.control.mpc``), so a
-refinement that only looked better on its fixed draws, or that crossed a state constraint (the
-gradient sees the return, not the chance constraint), is not executed.
+The refined plans are then scored beside the unrefined one (``pets.control.mpc``) on draws of
+their own, common to all of them and independent of the refinement's: a refinement that gained
+on its fixed draws alone is then as likely to lose as to win, and under a chance constraint one
+that the gradient (which sees the return, not the constraint) pushed over it scores infeasible
+on those draws, as any candidate would.
 """
 
 from __future__ import annotations
@@ -35,24 +37,30 @@ def refine_sequences(returns: DifferentiableReturns, sequences: Tensor, lower: T
     act_dim]`` at once (their returns are summed: each sequence gets its own gradient), projected
     onto the action bounds ``lower, upper [act_dim]`` after every step -> ``[k, horizon,
     act_dim]``. ``lr`` is in units of half the action range (Adam's first steps move every
-    action by about that much). Gradients of a sequence whose return is not finite are dropped,
-    so it stays where it is."""
+    action by about that much). A sequence whose return turns non-finite goes back to its last
+    iterate with a finite return and stays there. Gradients are taken for the sequences alone
+    (not for any parameter behind ``returns``)."""
     centre, half = (upper + lower) / 2, (upper - lower) / 2
     unit = ((sequences.detach() - centre) / half).clamp(-1.0, 1.0).requires_grad_(True)
+    last_finite = unit.detach().clone()
+    stopped = torch.zeros(len(unit), dtype=torch.bool, device=unit.device)
     optimizer = torch.optim.Adam([unit], lr=lr)
     with torch.enable_grad():
         for _ in range(steps):
             values = returns(centre + half * unit)
-            finite = torch.isfinite(values)
-            if not finite.any():
+            stopped |= ~torch.isfinite(values)
+            if stopped.all():
                 break
-            optimizer.zero_grad()
-            (-values[finite].sum()).backward()
-            unit.grad[~finite] = 0.0
-            unit.grad.nan_to_num_(nan=0.0, posinf=0.0, neginf=0.0)
+            with torch.no_grad():
+                last_finite[~stopped] = unit[~stopped]
+            (gradient,) = torch.autograd.grad(-values[~stopped].sum(), unit)
+            gradient = gradient.nan_to_num(nan=0.0, posinf=0.0, neginf=0.0)
+            gradient[stopped] = 0.0
+            unit.grad = gradient
             optimizer.step()
             with torch.no_grad():
                 unit.clamp_(-1.0, 1.0)
+                unit[stopped] = last_finite[stopped]
     return (centre + half * unit).detach()
 
 
