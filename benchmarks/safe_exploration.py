@@ -74,9 +74,9 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     # (benchmarks/oracle_planner.py) 4 iterations hold the pole by the paper's rule in 9 of 20
     # episodes, 8 in 14 of 20 (docs/results.md).
     "PETS-CC-300ep-8it": ("pets", ("planner.chance_constraint=true", *LONG_FIT, "planner.iterations=8")),
-    # And the sampled plan refined by 10 gradient steps through the ensemble (planner.refine), to
+    # And the sampled plan refined by 20 gradient steps through the ensemble (planner.refine), to
     # test whether sampling's resolution is what keeps the pole from being held within 8 cm.
-    "PETS-CC-300ep-refine": ("pets", ("planner.chance_constraint=true", *LONG_FIT, "planner.refine.steps=10")),
+    "PETS-CC-300ep-refine": ("pets", ("planner.chance_constraint=true", *LONG_FIT, "planner.refine.steps=20")),
 }
 DEFAULT_METHODS = ("PILCO", "GP-MPC-Mean", "GP-MPC-Var", "Zero-Var", "PETS", "PETS-CC")
 METHODS: dict[str, dict[str, tuple[str, tuple[str, ...]]]] = {

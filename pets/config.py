@@ -130,8 +130,10 @@ class RefineConfig:
     model with the particles' randomness fixed, after sampling (pets.planning.refine; after
     Bharadhwaj et al., 2020); the refined plans are scored as candidates and executed only if
     they score higher. 0: off."""
-    lr: float = 0.05
-    """Adam's step size, in units of half the action range."""
+    lr: float = 0.003
+    """Adam's step size, in units of half the action range. On two trained PETS-CC models of the
+    PILCO cart-pole (docs/results.md) 20 steps at 0.003 raised the plan's return on fresh draws at
+    77-90% of states; at 0.03-0.05, 10 steps lowered it at most (the fixed draws are fitted)."""
 
 
 @dataclass(frozen=True)

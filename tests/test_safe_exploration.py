@@ -170,7 +170,7 @@ def test_every_row_loads_and_runs_the_method_it_names():
                 assert (cfg.model.max_epochs, cfg.model.patience) == ((300, 20) if "-300ep" in method else
                                                                       (50, 5)), method
                 assert cfg.planner.iterations == (8 if method.endswith("-8it") else 4), method
-                assert cfg.planner.refine.steps == (10 if method.endswith("-refine") else 0), method
+                assert cfg.planner.refine.steps == (20 if method.endswith("-refine") else 0), method
 
 
 def test_a_stored_run_of_another_method_is_refused_and_a_resumed_one_gets_the_overrides(tmp_path, monkeypatch):
