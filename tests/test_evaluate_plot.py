@@ -108,3 +108,25 @@ def test_trained_planner_pools_every_run_s_episodes_per_variant(trained_run, tmp
     assert rows[0]["runs"][0]["returns"] == evaluate.evaluate(trained_run, episodes=2)["returns"]
     assert rows[1]["runs"][0]["returns"] != rows[0]["runs"][0]["returns"]
     assert "planner.horizon=1" in capsys.readouterr().out
+
+
+def test_refine_gain_reports_the_agent_s_own_gain_per_state(trained_run, tmp_path, monkeypatch, capsys):
+    """benchmarks/refine_gain.py: one gain per state where both plans were feasible (all of them on
+    an unconstrained task), summarised as their mean; and the same figures on a second run."""
+    import sys
+
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import refine_gain
+
+    argv = ["refine_gain.py", str(trained_run), "--lr", "0.01", "0.05", "--steps", "2", "--out", str(tmp_path)]
+    monkeypatch.setattr(sys, "argv", argv)
+    refine_gain.main()
+    rows = json.loads((tmp_path / "refine_gain.json").read_text())["rows"]
+    assert [row["lr"] for row in rows] == [0.01, 0.05]
+    for row in rows:
+        assert len(row["gains"]) == row["states"] == 23  # a buffer of 3 x 30 steps: every 4th of its 90
+        assert row["mean"] == pytest.approx(np.mean(row["gains"]))
+        assert row["positive"] == pytest.approx(np.mean(np.array(row["gains"]) > 0))
+    assert rows[0]["gains"] != rows[1]["gains"]
+    refine_gain.main()
+    assert json.loads((tmp_path / "refine_gain.json").read_text())["rows"] == rows
