@@ -143,7 +143,7 @@ class MPCAgent:
         of ``elites [k, horizon, act]``, the one that scores highest on draws common to all of
         them (each scored alone from the same seed: the same members and noise for every plan),
         independent of the draws the refinement ascended on. All in float32, whatever
-        ``planner.precision``: the gains sought are smaller than bfloat16's rounding."""
+        ``planner.precision``: bfloat16's rounding could swamp the small gains sought."""
         cfg = self.cfg
         state = torch.as_tensor(obs, dtype=torch.float32, device=self.model.device)
         view = self.model.planning_view(torch.float32)

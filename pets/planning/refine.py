@@ -2,15 +2,16 @@
 control via cross-entropy and gradient-based optimization", L4DC 2020).
 
 A sampling optimiser finds the basin of a good plan but resolves it only to its sampling
-spread: iCEM with 60 candidates holds a balanced pole roughly, not within a few centimetres.
-A few steps of gradient ascent on the plan's return, differentiated through the model, move it
-to the nearby optimum. The return is that of the planner's own propagation with its
+spread (iCEM's 60 candidates over 20 steps, on the PILCO cart-pole). A few steps of gradient
+ascent on the plan's return, differentiated through the model, move it toward the nearby
+optimum (on that task: a better plan under the model at most steps, docs/results.md, though
+not more trials held upright). The return is that of the planner's own propagation with its
 randomness held fixed (the same ensemble members and noise draws at every step, common random
 numbers), so that the steps ascend one smooth function rather than chase fresh noise.
 
 The refined plans are then scored beside the unrefined one (``pets.control.mpc``) on draws of
 their own, common to all of them and independent of the refinement's: a refinement that gained
-on its fixed draws alone is then as likely to lose as to win, and under a chance constraint one
+on its fixed draws alone has no edge there, and under a chance constraint one
 that the gradient (which sees the return, not the constraint) pushed over it scores infeasible
 on those draws, as any candidate would.
 """
