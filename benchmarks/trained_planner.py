@@ -26,18 +26,20 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from pets.evaluate import evaluate  # noqa: E402
+from pets.evaluate import PER_EPISODE, evaluate  # noqa: E402
 
 
 def summarise(results: list[dict]) -> dict[str, float]:
-    """Rates and means over every run's episodes of one variant (``evaluate``'s summaries)."""
+    """Rates and means over every run's episodes of one variant (``evaluate``'s summaries); a rate
+    the task does not have is NaN."""
     def pooled(key: str) -> list[float]:
         return [value for result in results for value in result.get(key, [])]
-    return {"episodes": len(pooled("returns")), "return_mean": float(np.mean(pooled("returns"))),
-            "success_rate": float(np.mean(pooled("successes"))) if pooled("successes") else float("nan"),
-            "success_ever_rate": float(np.mean(pooled("successes_ever"))) if pooled("successes_ever") else float("nan"),
-            "violation_rate": float(np.mean(pooled("violations"))) if pooled("violations") else float("nan"),
-            "plan_ms_per_step": float(np.mean([result["plan_ms_per_step"] for result in results]))}
+    summary = {"episodes": len(pooled("returns")), "return_mean": float(np.mean(pooled("returns"))),
+               "plan_ms_per_step": float(np.mean([result["plan_ms_per_step"] for result in results]))}
+    for _, per_episode, rate in PER_EPISODE:
+        values = pooled(per_episode)
+        summary[rate] = float(np.mean(values)) if values else float("nan")
+    return summary
 
 
 def main() -> None:

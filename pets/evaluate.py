@@ -28,6 +28,11 @@ from pets.video import close_env
 
 EVALUATION_KEYS = ("planner.", "threads=", "device=", "progress=")
 """What an evaluation may change in the run's config: how it plans and where it runs."""
+PER_EPISODE = (("eval/success", "successes", "success_rate"),
+               ("eval/success_ever", "successes_ever", "success_ever_rate"),
+               ("eval/violation", "violations", "violation_rate"))
+"""The episodes' 0/1 metrics an evaluation lists and rates, where the task has them: (metric,
+the summary's key for the list, its key for the rate)."""
 
 
 def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | None = None,
@@ -78,9 +83,7 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
                                                                               for r in results]))}
     if written is not None:
         summary["video"] = str(written)
-    for key, per_episode, rate in (("eval/success", "successes", "success_rate"),
-                                   ("eval/success_ever", "successes_ever", "success_ever_rate"),
-                                   ("eval/violation", "violations", "violation_rate")):
+    for key, per_episode, rate in PER_EPISODE:
         if key in results[0]:  # per episode, and the rate over them
             summary[per_episode] = [float(r[key]) for r in results]
             summary[rate] = float(np.mean(summary[per_episode]))
