@@ -182,6 +182,10 @@ class PlannerConfig:
     rank first either way): ``safe_steps``, by the number of steps over which their violation
     probability stays within ``delta`` (later violations first), then by violation probability;
     ``probability``, by the violation probability over the whole horizon alone. Ties by return."""
+    reward: str = "task"
+    """The reward the planner maximises: ``task``, the task's own (the env's); another name, one
+    of the task's ``planning_rewards`` (e.g. ``sharp`` on the PILCO cart-pole tasks). Logged
+    returns are the env's either way."""
     icem: ICEMConfig = field(default_factory=ICEMConfig)
     """Keys of planner.optimizer=icem only."""
     mppi: MPPIConfig = field(default_factory=MPPIConfig)
@@ -389,6 +393,14 @@ def validate(cfg: Config) -> Config:
         _check(cfg.task in TASKS and bool(TASKS[cfg.task].constraints), "planner.chance_constraint",
                f"task {cfg.task!r} declares no state constraints; use a constrained task ("
                + ", ".join(name for name, task in TASKS.items() if task.constraints) + ") or set it to false")
+    if p.reward != "task":
+        from pets.tasks import TASKS
+
+        _check(cfg.controller == "mpc", "planner.reward",
+               f"applies to the MPC planner; controller {cfg.controller!r} does not plan with it")
+        rewards = TASKS[cfg.task].planning_rewards if cfg.task in TASKS else {}
+        _check(p.reward in rewards, "planner.reward",
+               f"task {cfg.task!r} has no planning reward {p.reward!r}; it has: " + ", ".join(("task", *rewards)))
     _check(p.mppi.temperature > 0, "planner.mppi.temperature", "must be positive")
     _check(p.mppi.noise_std > 0, "planner.mppi.noise_std", "must be positive")
     _check(p.mppi.smoothing_window >= 1 and p.mppi.smoothing_window % 2 == 1, "planner.mppi.smoothing_window",

@@ -62,7 +62,7 @@ class MPCAgent:
                  lower: np.ndarray, upper: np.ndarray, generator: torch.Generator):
         if cfg.chance_constraint and not task.constraints:
             raise ValueError(f"planner.chance_constraint: task {task.name!r} declares no state constraints")
-        self.model, self.task, self.cfg, self.generator = model, task, cfg, generator
+        self.model, self.task, self.cfg, self.generator = model, task.planning_task(cfg.reward), cfg, generator
         device = generator.device
         self.lower = torch.as_tensor(lower, dtype=torch.float32, device=device)
         self.upper = torch.as_tensor(upper, dtype=torch.float32, device=device)

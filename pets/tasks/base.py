@@ -5,7 +5,7 @@ the structured models read of it (angles, the saturating cost, constraints, posi
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -63,6 +63,10 @@ class Task:
     """The env adds sensor noise to its observations (its ``observation_noise`` kwarg, as the
     PILCO cart-pole's); ``make_env(noise_free=True)`` turns it off for checks that need the
     observation to be the state."""
+    planning_rewards: dict[str, RewardFn] = field(default_factory=dict)
+    """Other rewards the MPC planner may plan with in place of ``reward_fn`` (``planner.reward``
+    names one), in the same range, so that ``reward_after_termination`` stays the worst; the
+    env's own reward, and so every logged return, is unchanged."""
     reward_after_termination: float = 0.0
     """Reward the planner counts for each step of the horizon after a predicted termination. 0
     suits rewards for staying alive; a cost task that ends on a violation sets its worst reward,
@@ -78,6 +82,16 @@ class Task:
             if covariance.shape != (len(std), len(std)) or not torch.allclose(covariance.diagonal(), std**2):
                 raise ValueError(f"task {self.name}: start_covariance must be [{len(std)}, {len(std)}] with the "
                                  "stds of start_distribution squared on its diagonal")
+
+    def planning_task(self, reward: str) -> Task:
+        """This task as the planner sees it with ``planner.reward``: ``task`` is itself, another
+        name one of ``planning_rewards`` in place of ``reward_fn``."""
+        if reward == "task":
+            return self
+        if reward not in self.planning_rewards:
+            raise ValueError(f"planner.reward: task {self.name!r} has no planning reward {reward!r}; "
+                             f"it has: {', '.join(('task', *self.planning_rewards))}")
+        return replace(self, reward_fn=self.planning_rewards[reward])
 
     def violation(self, obs: Tensor) -> Tensor:
         """How far ``obs [..., obs_dim]`` lies outside the constraints ``[...]`` (0 inside)."""

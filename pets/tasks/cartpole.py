@@ -37,12 +37,28 @@ PILCO_WALL = -0.7  # m; Kamthe & Deisenroth's wall: the cart stays at x >= -0.7 
 PILCO_WALL_CONSTRAINTS: tuple[BoxConstraint, ...] = ((0, PILCO_WALL, None),)
 
 
-def pilco_cartpole_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
-    """Minus PILCO's saturating cost of the tip's distance from upright, on ``next_obs [N, 4]``."""
+SHARP_WIDTH = 0.08  # m: Kamthe & Deisenroth's success radius (pets/envs/cartpole_pilco.py)
+
+
+def _pilco_tip_distance_sq(next_obs: Tensor) -> Tensor:
     x, theta = next_obs[..., 0], next_obs[..., 1]
     dx = x - PILCO_POLE_LENGTH * torch.sin(theta)
     dz = -PILCO_POLE_LENGTH * torch.cos(theta) - PILCO_POLE_LENGTH
-    return -(1 - torch.exp(-(dx**2 + dz**2) / (2 * PILCO_COST_WIDTH**2)))
+    return dx**2 + dz**2
+
+
+def pilco_cartpole_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """Minus PILCO's saturating cost of the tip's distance from upright, on ``next_obs [N, 4]``."""
+    return -(1 - torch.exp(-_pilco_tip_distance_sq(next_obs) / (2 * PILCO_COST_WIDTH**2)))
+
+
+def pilco_cartpole_sharp_reward(obs: Tensor, action: Tensor, next_obs: Tensor) -> Tensor:
+    """The mean of PILCO's saturating cost at its width (0.25 m) and at the success radius
+    (0.08 m), negated: the wide term still guides the swing-up, the narrow one pays for holding
+    the tip inside 8 cm, where the wide cost is nearly flat (0.05 at 8 cm). Same range [-1, 0]."""
+    distance_sq = _pilco_tip_distance_sq(next_obs)
+    return -(1 - 0.5 * (torch.exp(-distance_sq / (2 * PILCO_COST_WIDTH**2))
+                        + torch.exp(-distance_sq / (2 * SHARP_WIDTH**2))))
 
 
 def _tip_cost(pole_length: float, width: float) -> tuple[Tensor, Tensor]:
@@ -61,7 +77,8 @@ _CARTPOLE = {"obs_preprocess": cartpole_preprocess, "angles": (1,), "positions":
 _SWINGUP = {"env_id": CARTPOLE_SWINGUP_ID, "reward_fn": swingup_reward,
             "saturating_cost": _tip_cost(CARTPOLE_POLE_LENGTH, CARTPOLE_POLE_LENGTH)}
 _PILCO = {"env_id": CARTPOLE_PILCO_ID, "reward_fn": pilco_cartpole_reward, "sensor_noise": True,
-          "saturating_cost": _tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH)}
+          "saturating_cost": _tip_cost(PILCO_POLE_LENGTH, PILCO_COST_WIDTH),
+          "planning_rewards": {"sharp": pilco_cartpole_sharp_reward}}
 
 TASKS: dict[str, Task] = {
     "cartpole_swingup": Task(name="cartpole_swingup", **_SWINGUP, **_CARTPOLE),
