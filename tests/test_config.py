@@ -52,6 +52,9 @@ def test_config_is_frozen():
     (["model.vin_max_step=0.2"], "model.vin_max_step"),
     (["model.type=VIN_PE", "model.vin_max_step=0.2", "model.vin_substeps=8", "model.vin_max_substeps=4"],
      "model.vin_max_substeps"),
+    (["planner.reward=sharp"], "planner.reward"),  # the default task (the swing-up) offers none
+    (["task=cartpole_pilco", "planner.reward=sharpest"], "planner.reward"),
+    (["task=cartpole_pilco", "controller=pilco", "model.type=GP", "planner.reward=sharp"], "planner.reward"),
 ])
 def test_bad_values_name_the_key(overrides, key):
     with pytest.raises(ConfigError, match=f"'{key}'"):

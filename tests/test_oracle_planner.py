@@ -37,3 +37,34 @@ def test_simulator_objective_equals_the_envs_own_returns():
         true.append(sum(env.step(action)[1] for action in sequence))
     np.testing.assert_allclose(predicted.numpy(), true, rtol=1e-4, atol=1e-4)
     assert np.ptp(true) > 0.1  # the three sequences really differ
+
+
+def test_the_planner_plans_with_the_planning_reward_it_names_and_the_env_keeps_its_own():
+    # planner.reward=sharp on the PILCO cart-pole: the objective is the mean of the saturating
+    # cost at 0.25 m and 0.08 m of the tip distance, computed here from the env's own tip
+    # distance (its numpy geometry); the env's reward stays the 0.25 m cost alone.
+    cfg = load_config(Path(__file__).resolve().parents[1] / "configs" / "cartpole_pilco_pets.yaml",
+                      ["planner.reward=sharp"])
+    task = get_task(cfg.task)
+    env = task.make_env(noise_free=True)
+    env.reset(seed=5)
+    obs = np.array([0.05, np.pi - 0.1, 0.0, 0.0])  # near upright, where the two rewards part
+    env.unwrapped.set_state(obs[:2], obs[2:])
+    agent = SimulatorAgent(env, task, cfg.planner, torch.Generator().manual_seed(0), threads=1)
+    rng = np.random.default_rng(1)
+    candidates = torch.as_tensor(rng.uniform(-2, 2, size=(4, 15, 1)), dtype=torch.float32)
+    predicted = agent.objective(obs)(candidates)
+
+    sim = env.unwrapped
+    start = np.empty(mujoco.mj_stateSize(sim.model, STATE))
+    mujoco.mj_getState(sim.model, sim.data, start, STATE)
+    sharp, own = [], []
+    for sequence in candidates.double().numpy():
+        mujoco.mj_setState(sim.model, sim.data, start, STATE)
+        steps = [env.step(action) for action in sequence]
+        d2 = np.array([info["tip_distance"] for *_, info in steps]) ** 2
+        sharp.append(-np.sum(1 - 0.5 * (np.exp(-d2 / (2 * 0.25**2)) + np.exp(-d2 / (2 * 0.08**2)))))
+        own.append(sum(reward for _, reward, *_ in steps))
+        np.testing.assert_allclose([reward for _, reward, *_ in steps], -(1 - np.exp(-d2 / (2 * 0.25**2))), atol=1e-6)
+    np.testing.assert_allclose(predicted.numpy(), sharp, rtol=1e-4, atol=1e-4)
+    assert np.min(np.abs(np.array(sharp) - np.array(own))) > 0.1  # the two rewards differ on these paths
