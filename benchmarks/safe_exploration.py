@@ -77,10 +77,17 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     # And the sampled plan refined by 20 gradient steps through the ensemble (planner.refine), to
     # test whether sampling's resolution is what keeps the pole from being held within 8 cm.
     "PETS-CC-300ep-refine": ("pets", ("planner.chance_constraint=true", *LONG_FIT, "planner.refine.steps=20")),
+    # And planned with the cost's sharp variant (PILCO's at 0.25 m and at the 8 cm success radius,
+    # averaged; pets/tasks/cartpole.py), to test whether the wide cost's flat top is what keeps
+    # the pole from being held within 8 cm. Not the paper's cost: the env's reward is unchanged.
+    "PETS-CC-300ep-sharp": ("pets", ("planner.chance_constraint=true", *LONG_FIT, "planner.reward=sharp")),
 }
+ONLY_ON: dict[str, tuple[str, ...]] = {"PETS-CC-300ep-sharp": ("cartpole",)}
+"""Rows that exist on some tasks alone (the sharp cost is the cart-pole's)."""
 DEFAULT_METHODS = ("PILCO", "GP-MPC-Mean", "GP-MPC-Var", "Zero-Var", "PETS", "PETS-CC")
 METHODS: dict[str, dict[str, tuple[str, tuple[str, ...]]]] = {
-    task: {method: (f"{prefix}_{suffix}.yaml", overrides) for method, (suffix, overrides) in ROWS.items()}
+    task: {method: (f"{prefix}_{suffix}.yaml", overrides) for method, (suffix, overrides) in ROWS.items()
+           if task in ONLY_ON.get(method, (task,))}
     for task, prefix in CONFIG_PREFIX.items()}
 PUBLISHED: dict[tuple[str, str], tuple[str, str]] = {
     # (violations over 10 seeds x 10 trials, trials to 90% success): Kamthe & Deisenroth (2018),
@@ -286,6 +293,8 @@ def main() -> None:
     for seed in args.seeds:
         for task in args.tasks:
             for method in args.methods:
+                if method not in METHODS[task]:
+                    continue  # a row of other tasks (ONLY_ON)
                 config, extra = METHODS[task][method]
                 overrides = [*extra, *args.overrides]
                 trials = load_config(str(ROOT / config), [f"seed={seed}", *overrides]).trials
