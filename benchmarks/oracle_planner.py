@@ -32,6 +32,8 @@ from mujoco import rollout
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from variants import variant_overrides  # noqa: E402
+
 from pets.config import load_config  # noqa: E402
 from pets.control.mpc import MPCAgent  # noqa: E402
 from pets.rollout import run_episode, scratch_buffer  # noqa: E402
@@ -81,9 +83,7 @@ def main() -> None:
 
     rows = []
     for variant in args.variant or ["default"]:
-        overrides = [] if variant == "default" else variant.split()
-        if any(not item.startswith("planner.") for item in overrides):
-            parser.error(f"--variant {variant!r}: only planner.* keys may vary")
+        overrides = variant_overrides(parser, variant)
         cfg = load_config(args.config, overrides)
         if cfg.planner.refine.steps:
             parser.error("planner.refine differentiates through the model: the simulator here has no gradients")

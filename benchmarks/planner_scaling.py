@@ -25,6 +25,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from variants import variant_overrides  # noqa: E402
+
 import pets  # noqa: E402,F401
 from pets.buffer import ReplayBuffer  # noqa: E402
 from pets.build import Parts, build  # noqa: E402
@@ -43,6 +45,11 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "planner_scaling")
     args = parser.parse_args()
+    variants = {variant: variant_overrides(parser, variant, ("planner", "model")) for variant in args.variant or
+                ["default"]}  # all checked before the fit
+    for needed in ("config.yaml", "buffer.npz"):
+        if not (args.run / needed).is_file():
+            parser.error(f"--run {args.run}: no {needed} there (a train.py run directory has both)")
     args.out.mkdir(parents=True, exist_ok=True)
 
     data = ReplayBuffer.load(args.run / "buffer.npz")
@@ -65,10 +72,7 @@ def main() -> None:
         return fits[model_overrides]
 
     rows = []
-    for variant in args.variant or ["default"]:
-        overrides = [] if variant == "default" else variant.split()
-        if any(not item.startswith(("planner.", "model.")) for item in overrides):
-            parser.error(f"--variant {variant!r}: only planner.* and model.* keys may vary")
+    for variant, overrides in variants.items():
         cfg, task, parts, fit = fitted(tuple(item for item in overrides if item.startswith("model.")))
         space = parts.env.action_space
         planner_cfg = load_config(args.run / "config.yaml", overrides).planner

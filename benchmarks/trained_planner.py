@@ -26,6 +26,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from variants import variant_overrides  # noqa: E402
+
 from pets.evaluate import PER_EPISODE, evaluate  # noqa: E402
 
 
@@ -54,14 +56,11 @@ def main() -> None:
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     variants = args.variant or ["default"]
-    for variant in variants:
-        if any(not item.startswith("planner.") for item in ([] if variant == "default" else variant.split())):
-            parser.error(f"--variant {variant!r}: only planner.* keys may vary")
+    planner_keys = {variant: variant_overrides(parser, variant) for variant in variants}  # all checked first
 
     rows: list[dict] = []
     for variant in variants:
-        overrides = ([] if variant == "default" else variant.split()) + (
-            [] if args.threads is None else [f"threads={args.threads}"])
+        overrides = planner_keys[variant] + ([] if args.threads is None else [f"threads={args.threads}"])
         results = []
         for run_dir in args.run_dirs:
             result = evaluate(run_dir, args.episodes, args.seed, overrides=overrides)

@@ -68,3 +68,23 @@ def test_the_planner_plans_with_the_planning_reward_it_names_and_the_env_keeps_i
         np.testing.assert_allclose([reward for _, reward, *_ in steps], -(1 - np.exp(-d2 / (2 * 0.25**2))), atol=1e-6)
     np.testing.assert_allclose(predicted.numpy(), sharp, rtol=1e-4, atol=1e-4)
     assert np.min(np.abs(np.array(sharp) - np.array(own))) > 0.1  # the two rewards differ on these paths
+
+
+def test_a_variant_may_vary_only_the_sections_a_benchmark_allows(capsys):
+    import argparse
+
+    import pytest
+    from variants import variant_overrides
+
+    parser = argparse.ArgumentParser(prog="bench")
+    assert variant_overrides(parser, "default") == []
+    assert variant_overrides(parser, "planner.horizon=30 planner.reward=sharp") == ["planner.horizon=30",
+                                                                                  "planner.reward=sharp"]
+    assert variant_overrides(parser, "model.lr=0.01 planner.horizon=30", ("planner", "model")) == [
+        "model.lr=0.01", "planner.horizon=30"]
+    for variant, sections in [("planner.horizon=30 model.lr=0.01", ("planner",)), ("seed=3", ("planner", "model")),
+                              ("plannerx=1", ("planner",))]:
+        with pytest.raises(SystemExit) as stop:
+            variant_overrides(parser, variant, sections)
+        assert stop.value.code == 2
+        assert f"--variant {variant!r}: only" in capsys.readouterr().err
