@@ -2,7 +2,8 @@
 
 Loads the run's config and its last good checkpoint, runs ``N`` fresh episodes of its controller (their
 data is not kept), and prints the mean and standard deviation of the return (and the success
-rate on goal tasks). ``--video`` writes the first episode as MP4 (or GIF, by extension).
+rate on goal tasks, the violation rate on constrained ones, and the mean of what the agent
+reports of each episode, as training logs it: e.g. ``planner/refined_fraction``). ``--video`` writes the first episode as MP4 (or GIF, by extension).
 ``planner.*`` overrides plan with the trained model under other planner settings (e.g.
 ``planner.iterations=8``; MPC runs), ``threads=N`` and ``device=...`` say where; other keys would
 not match the checkpoint and are refused.
@@ -58,11 +59,20 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
         parts.model.load_state_dict(state["model"])
         if "agent" in state:  # e.g. PILCO's policy (an MPC agent's state is its planner's counters)
             parts.agent.load_state_dict(state["agent"])
-        results, recorder = [], FrameRecorder() if parts.record_video else None
+        results, reports, recorder = [], [], FrameRecorder() if parts.record_video else None
         for episode in range(episodes):
             callbacks = [recorder] if recorder and episode == 0 else []
-            results.append(run_episode(parts.env, parts.agent, scratch_buffer(parts.env, parts.max_steps),
-                                       parts.max_steps, seed=seed + episode, callbacks=callbacks))
+            buffer = scratch_buffer(parts.env, parts.max_steps)
+            results.append(run_episode(parts.env, parts.agent, buffer, parts.max_steps, seed=seed + episode,
+                                       callbacks=callbacks))
+            if hasattr(parts.agent, "episode_report"):  # what training logs after a trial (its figures aside)
+                report, figures = parts.agent.episode_report(buffer.last_episode(int(results[-1]["eval/steps"])))
+                reports.append(report)
+                if figures:
+                    import matplotlib.pyplot as plt
+
+                    for figure in figures.values():
+                        plt.close(figure)
         fps = parts.env.metadata.get("render_fps") or 30
     finally:
         close_env(parts.env)
@@ -87,6 +97,9 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
         if key in results[0]:  # per episode, and the rate over them
             summary[per_episode] = [float(r[key]) for r in results]
             summary[rate] = float(np.mean(summary[per_episode]))
+    if reports and reports[0]:  # the agent's own figures (e.g. planner/refined_fraction) per episode, their mean
+        summary["agent"] = {key: [float(report[key]) for report in reports] for key in reports[0]}
+        summary["agent_mean"] = {key: float(np.mean(values)) for key, values in summary["agent"].items()}
     return summary
 
 
@@ -113,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
           + (f"   success rate {summary['success_rate']:.2f} at the end, {summary['success_ever_rate']:.2f} at any step"
              if "success_rate" in summary else "")
           + (f"   violation rate {summary['violation_rate']:.2f}" if "violation_rate" in summary else ""))
+    for key, mean in summary.get("agent_mean", {}).items():
+        print(f"{key}: {mean:.4g} (mean over the episodes)")
     if "video" in summary:
         print(f"video: {summary['video']}")
     if args.json:

@@ -48,6 +48,12 @@ def test_evaluate_plans_under_planner_overrides_and_refuses_other_keys(trained_r
     base = evaluate.evaluate(trained_run, episodes=2)
     short = evaluate.evaluate(trained_run, episodes=2, overrides=["planner.horizon=1"])
     assert short["returns"] != base["returns"]
+    assert "agent" not in base  # the planner reports nothing of its own without refinement
+    refined = evaluate.evaluate(trained_run, episodes=2, overrides=["planner.refine.steps=2"])
+    fractions = refined["agent"]["planner/refined_fraction"]  # the agent's report, per episode
+    assert len(fractions) == 2 and all(0 <= f <= 1 for f in fractions)
+    assert refined["agent_mean"]["planner/refined_fraction"] == pytest.approx(np.mean(fractions))
+    assert len(refined["agent"]["planner/refine_return_gain"]) == 2
     assert evaluate.main([str(trained_run), "--episodes", "1", "model.hidden_size=8"]) == 2
     assert "only planner.*, threads" in capsys.readouterr().err
     assert evaluate.main([str(trained_run), "--episodes", "1", "planner.horizn=3"]) == 2
