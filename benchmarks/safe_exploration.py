@@ -81,8 +81,10 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     # averaged; pets/tasks/cartpole.py), to test whether the wide cost's flat top is what keeps
     # the pole from being held within 8 cm. Not the paper's cost: the env's reward is unchanged.
     "PETS-CC-300ep-sharp": ("pets", ("planner.chance_constraint=true", *LONG_FIT, "planner.reward=sharp")),
+    # The same without the chance constraint: what the constraint buys under the sharp cost.
+    "PETS-300ep-sharp": ("pets", ("planner.chance_constraint=false", *LONG_FIT, "planner.reward=sharp")),
 }
-ONLY_ON: dict[str, tuple[str, ...]] = {"PETS-CC-300ep-sharp": ("cartpole",)}
+ONLY_ON: dict[str, tuple[str, ...]] = {"PETS-CC-300ep-sharp": ("cartpole",), "PETS-300ep-sharp": ("cartpole",)}
 """Rows that exist on some tasks alone (the sharp cost is the cart-pole's)."""
 DEFAULT_METHODS = ("PILCO", "GP-MPC-Mean", "GP-MPC-Var", "Zero-Var", "PETS", "PETS-CC")
 METHODS: dict[str, dict[str, tuple[str, tuple[str, ...]]]] = {

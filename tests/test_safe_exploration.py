@@ -172,7 +172,8 @@ def test_every_row_loads_and_runs_the_method_it_names():
                 assert cfg.planner.iterations == (8 if method.endswith("-8it") else 4), method
                 assert cfg.planner.refine.steps == (20 if method.endswith("-refine") else 0), method
                 assert cfg.planner.reward == ("sharp" if method.endswith("-sharp") else "task"), method
-    assert "PETS-CC-300ep-sharp" in METHODS["cartpole"] and "PETS-CC-300ep-sharp" not in METHODS["double_pendulum"]
+    for method in ("PETS-CC-300ep-sharp", "PETS-300ep-sharp"):
+        assert method in METHODS["cartpole"] and method not in METHODS["double_pendulum"]
 
 
 def test_a_stored_run_of_another_method_is_refused_and_a_resumed_one_gets_the_overrides(tmp_path, monkeypatch):
