@@ -79,11 +79,12 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "oracle_planner")
     args = parser.parse_args()
+    variants = {variant: variant_overrides(parser, variant, configs=[args.config])
+                for variant in args.variant or ["default"]}  # all checked before the first episode
     args.out.mkdir(parents=True, exist_ok=True)
 
     rows = []
-    for variant in args.variant or ["default"]:
-        overrides = variant_overrides(parser, variant)
+    for variant, overrides in variants.items():
         cfg = load_config(args.config, overrides)
         if cfg.planner.refine.steps:
             parser.error("planner.refine differentiates through the model: the simulator here has no gradients")

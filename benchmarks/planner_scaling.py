@@ -45,11 +45,11 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=2)
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "out" / "planner_scaling")
     args = parser.parse_args()
-    variants = {variant: variant_overrides(parser, variant, ("planner", "model")) for variant in args.variant or
-                ["default"]}  # all checked before the fit
     for needed in ("config.yaml", "buffer.npz"):
         if not (args.run / needed).is_file():
             parser.error(f"--run {args.run}: no {needed} there (a train.py run directory has both)")
+    variants = {variant: variant_overrides(parser, variant, ("planner", "model"), configs=[args.run / "config.yaml"])
+                for variant in args.variant or ["default"]}  # all checked before the fit
     args.out.mkdir(parents=True, exist_ok=True)
 
     data = ReplayBuffer.load(args.run / "buffer.npz")

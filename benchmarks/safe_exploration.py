@@ -279,6 +279,10 @@ def main() -> None:
     args = parser.parse_args()
     if args.table_only and not args.stored:
         parser.error("--table-only tabulates --stored runs: name at least one --stored RESULTS_JSON")
+    for method in args.methods:
+        if not any(method in METHODS[task] for task in args.tasks):
+            parser.error(f"--methods {method}: a row of {', '.join(ONLY_ON[method])} only, not of --tasks "
+                         + " ".join(args.tasks))
     stored = stored_runs(args.stored)
     results: dict[str, dict[str, list[dict]]] = {}
     summaries: dict[str, dict[str, dict]] = {}

@@ -56,7 +56,12 @@ def main() -> None:
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     variants = args.variant or ["default"]
-    planner_keys = {variant: variant_overrides(parser, variant) for variant in variants}  # all checked first
+    configs = [run_dir / "config.yaml" for run_dir in args.run_dirs]
+    for config in configs:
+        if not config.is_file():
+            parser.error(f"{config.parent}: not a run directory (no config.yaml)")
+    planner_keys = {variant: variant_overrides(parser, variant, configs=configs)  # on every run, before the first
+                    for variant in variants}
 
     rows: list[dict] = []
     for variant in variants:

@@ -1,12 +1,14 @@
-"""Score a trained run: ``python -m pets.evaluate RUN_DIR --episodes N [--video out.mp4] [planner.KEY=VALUE ...]``.
+"""Score a trained run:
+``python -m pets.evaluate RUN_DIR --episodes N [--video out.mp4] [planner.KEY=VALUE ...]``.
 
-Loads the run's config and its last good checkpoint, runs ``N`` fresh episodes of its controller (their
-data is not kept), and prints the mean and standard deviation of the return (and the success
-rate on goal tasks, the violation rate on constrained ones, and the mean of what the agent
-reports of each episode, as training logs it: e.g. ``planner/refined_fraction``). ``--video`` writes the first episode as MP4 (or GIF, by extension).
-``planner.*`` overrides plan with the trained model under other planner settings (e.g.
-``planner.iterations=8``; MPC runs), ``threads=N`` and ``device=...`` say where; other keys would
-not match the checkpoint and are refused.
+Loads the run's config and its last good checkpoint, runs ``N`` fresh episodes of its
+controller (their data is not kept), and prints the mean and standard deviation of the return
+(and the success rate on goal tasks, the violation rate on constrained ones, and the mean of
+what the agent reports of each episode, as training logs it: e.g.
+``planner/refined_fraction``). ``--video`` writes the first episode as MP4 (or GIF, by
+extension). ``planner.*`` overrides plan with the trained model under other planner settings
+(e.g. ``planner.iterations=8``; MPC runs), ``threads=N`` and ``device=...`` say where; other
+keys would not match the checkpoint and are refused.
 """
 
 from __future__ import annotations
@@ -99,7 +101,8 @@ def evaluate(run_dir: Path, episodes: int, seed: int = 10_000, video: Path | Non
             summary[rate] = float(np.mean(summary[per_episode]))
     if reports and reports[0]:  # the agent's own figures (e.g. planner/refined_fraction) per episode, their mean
         summary["agent"] = {key: [float(report[key]) for report in reports] for key in reports[0]}
-        summary["agent_mean"] = {key: float(np.mean(values)) for key, values in summary["agent"].items()}
+        summary["agent_mean"] = {key: float(np.mean(values)) for key, values in summary["agent"].items()
+                                 if not key.endswith("_total")}  # running totals have no mean
     return summary
 
 

@@ -2,6 +2,7 @@
 probability propagation estimates, the feasibility-first order, planners that pick the safe
 plan, the cart-pole wall ending a trial, and the config keys."""
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -11,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from pets.config import ConfigError, PlannerConfig, load_config
+from pets.config import ConfigError, PlannerConfig, RefineConfig, load_config
 from pets.constraints import box_violated, box_violation
 from pets.control.mpc import MPCAgent
 from pets.planning.chance import feasibility_first_scores
@@ -488,3 +489,19 @@ def test_pilco_runs_on_the_wall_task_with_the_wall_as_cost(tmp_path):
     assert cfg.pilco.constraint_cost > 0
     torch.testing.assert_close(walled.cost(beyond) - plain.cost(beyond),
                                torch.tensor(cfg.pilco.constraint_cost, dtype=torch.float64))
+
+
+def test_the_planner_maximises_the_planning_reward_it_is_told_to_and_keeps_the_constraint():
+    # The task's own reward runs right (to the wall); its planning reward "leftward" runs left.
+    task = dataclasses.replace(RIGHTWARD, planning_rewards={"leftward": lambda o, a, n: -n[..., 0]})
+    for reward, refine in (("task", 0), ("leftward", 0), ("leftward", 3)):
+        cfg = PlannerConfig(optimizer="icem", horizon=5, population=300, elites=30, iterations=6,
+                            propagation="ts_inf", particles=1, chance_constraint=True, reward=reward,
+                            refine=RefineConfig(steps=refine))
+        agent = MPCAgent(PointMass(), task, cfg, np.array([-1.0]), np.array([1.0]), torch.Generator().manual_seed(0))
+        positions = torch.cumsum(agent.plan(np.zeros(1))[:, 0], 0)
+        if reward == "task":
+            assert 2.0 < positions.max() <= WALL
+        else:
+            assert positions[-1] < -4.0, (refine, positions)  # full speed left: -5 at best
+        assert agent.task.constraints == task.constraints and agent.task.name == task.name

@@ -88,3 +88,9 @@ def test_a_variant_may_vary_only_the_sections_a_benchmark_allows(capsys):
             variant_overrides(parser, variant, sections)
         assert stop.value.code == 2
         assert f"--variant {variant!r}: only" in capsys.readouterr().err
+    # Values are checked on the configs before any work: the swing-up offers no sharp reward.
+    swingup = Path(__file__).resolve().parents[1] / "configs" / "cartpole.yaml"
+    with pytest.raises(SystemExit):
+        variant_overrides(parser, "planner.reward=sharp", configs=[swingup])
+    assert "'planner.reward'" in capsys.readouterr().err
+    assert variant_overrides(parser, "planner.horizon=5", configs=[swingup]) == ["planner.horizon=5"]

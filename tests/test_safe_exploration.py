@@ -344,3 +344,25 @@ def test_rescoring_a_store_scores_what_it_can_and_names_the_rest(tmp_path, monke
     assert [run.get("success_ever") for run in runs] == [None, [bool(rows[1]["eval/success_ever"])], None]
     assert "scored 1 runs; run directory gone: 1" in out and "refused: cartpole PETS seed 4" in out
     assert "summary" not in json.loads(store.read_text())
+
+
+def test_a_row_of_one_task_runs_there_alone_and_is_refused_elsewhere(tmp_path, monkeypatch, capsys):
+    import safe_exploration
+
+    trained = []
+
+    def train(config, seed, runs, overrides):
+        trained.append((config, tuple(overrides)))
+        return _run(runs / "run", [0, 0, 0], [0, 1, 1])
+
+    monkeypatch.setattr(safe_exploration, "train", train)
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--methods", "PETS-CC-300ep-sharp", "--seeds", "0",
+                                      "--out", str(tmp_path), "trials=2"])
+    safe_exploration.main()  # both tasks asked: the cart-pole's row runs, the double pendulum has none
+    assert len(trained) == 1 and "cartpole_pilco_wall" in trained[0][0] and "planner.reward=sharp" in trained[0][1]
+    assert "| cartpole_pilco_wall | PETS-CC-300ep-sharp | 1 x 2 |" in capsys.readouterr().out
+    monkeypatch.setattr(sys, "argv", ["safe_exploration.py", "--tasks", "double_pendulum", "--methods",
+                                      "PETS-CC-300ep-sharp", "--out", str(tmp_path)])
+    with pytest.raises(SystemExit):
+        safe_exploration.main()
+    assert "a row of cartpole only" in capsys.readouterr().err

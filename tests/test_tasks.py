@@ -156,3 +156,27 @@ def test_a_start_covariance_must_agree_with_the_start_stds():
     with pytest.raises(ValueError, match="needs start_distribution"):
         Task(name="x", env_id="unused", reward_fn=None, start_covariance=((0.01,),))
     Task(name="x", env_id="unused", reward_fn=None, start_distribution=((0.0,), (0.1,)), start_covariance=((0.01,),))
+
+
+def test_a_planning_task_swaps_the_reward_alone_and_the_sharp_cost_stays_in_the_cost_s_range():
+    import pytest
+
+    from pets.tasks.cartpole import pilco_cartpole_reward, pilco_cartpole_sharp_reward
+
+    task = get_task("cartpole_pilco_wall")
+    assert task.planning_task("task") is task
+    sharp = task.planning_task("sharp")
+    assert sharp.reward_fn is pilco_cartpole_sharp_reward and task.reward_fn is pilco_cartpole_reward
+    for name in ("constraints", "termination_fn", "reward_after_termination", "env_kwargs", "saturating_cost"):
+        assert getattr(sharp, name) is getattr(task, name), name
+    with pytest.raises(ValueError, match="no planning reward 'blunt'.*task, sharp"):
+        task.planning_task("blunt")
+    # In [-1, 0] (so hitting the wall, reward_after_termination = -1, stays the worst), 0 upright only,
+    # and steeper than PILCO's cost inside the success radius.
+    states = torch.as_tensor(np.random.default_rng(0).uniform([-3, -7, -5, -10], [3, 7, 5, 10], (10_000, 4)))
+    values = pilco_cartpole_sharp_reward(None, None, states)
+    assert values.min() >= task.reward_after_termination and values.max() <= 0
+    upright = torch.tensor([[0.0, np.pi, 0.0, 0.0], [0.04, np.pi, 0.0, 0.0], [0.08, np.pi, 0.0, 0.0]])
+    wide, narrow = pilco_cartpole_reward(None, None, upright), pilco_cartpole_sharp_reward(None, None, upright)
+    assert narrow[0] == 0 and wide[0] == 0
+    assert (narrow[0] - narrow[2]) > 4 * (wide[0] - wide[2])  # 0.22 against 0.05 between 0 and 8 cm
