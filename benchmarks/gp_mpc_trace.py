@@ -12,8 +12,11 @@ At every step of that trial it records, before the solve, the objective (the pla
 expected cost) and its gradient's norm at the warm start (the last plan shifted), then the
 SLSQP iterations the agent used, the action applied, the plan solved and the predicted states'
 means and stds over the horizon under it (the GP as the agent planned on it; Zero-Var's stds
-are 0), the env's reward and the observation after the step; the table shows the first state
-entry's prediction at the horizon's end (the cart-pole's cart position). A trial in which SLSQP
+are 0), that plan's objective (its summed expected cost) beside the same cost at the predicted
+means with the spread dropped (their gap: what the predicted spread adds to the objective, or
+takes off it; none for Zero-Var), the env's reward and the observation after the step; the
+table shows the first state entry's prediction at the horizon's end (the cart-pole's cart
+position). A trial in which SLSQP
 stops after an iteration or two while the reward stays at the cost's maximum is one where the
 cost is flat over the horizon at the warm start: there, the warm start is what is applied; where
 the plans' predictions run far from the target, no plan can bring it within reach. At a step
@@ -40,7 +43,8 @@ sys.path.insert(0, str(ROOT))
 from pets.build import build  # noqa: E402
 from pets.checkpoint import CheckpointError, checkpoint_path, load_checkpoint  # noqa: E402
 from pets.config import ConfigError, load_config  # noqa: E402
-from pets.control.gp_mpc import GPMPCAgent, predict_states  # noqa: E402
+from pets.control.gp_mpc import COSTS, GPMPCAgent, predict_states  # noqa: E402
+from pets.models.moments import Gaussian  # noqa: E402
 from pets.tasks import TASKS  # noqa: E402
 from pets.trainer import Trainer  # noqa: E402
 
@@ -67,13 +71,18 @@ class Recorder:
         iterations = agent.episode["iterations"]
         action = agent.act(obs)
         plan = np.concatenate([action[None], agent.plan[:-1]])  # the solved plan (agent.plan is it shifted)
+        angles = tuple(agent.task.angles)
         with torch.no_grad():
             means, covs = predict_states(torch.as_tensor(obs, dtype=torch.float64), torch.as_tensor(plan), agent.gp,
-                                         tuple(agent.task.angles), variance=agent.cfg.variant != "zero_var")
+                                         angles, variance=agent.cfg.variant != "zero_var")
+            term = COSTS[agent.cfg.cost](angles, *agent.task.saturating_cost)
+            expected = sum(float(term(Gaussian(m, c))) for m, c in zip(means, covs))
+            at_means = sum(float(term(Gaussian(m, torch.zeros_like(c)))) for m, c in zip(means, covs))
         self.rows.append({"warm_cost": float(cost), "warm_gradient_norm": float(gradient.norm()),
                           "iterations": agent.episode["iterations"] - iterations, "action": action.tolist(),
                           "plan": plan.tolist(), "plan_mean": means.tolist(),
-                          "plan_std": covs.diagonal(dim1=-2, dim2=-1).clamp_min(0).sqrt().tolist()})
+                          "plan_std": covs.diagonal(dim1=-2, dim2=-1).clamp_min(0).sqrt().tolist(),
+                          "plan_cost": expected, "plan_cost_at_means": at_means})
         return action
 
 
@@ -120,12 +129,13 @@ def main() -> None:
     print(f"{name} seed {cfg.seed} {' '.join(args.overrides)}: trial {args.trial} after {first} transitions, "
           f"return {metrics['eval/return']:.2f}" + (f", violation {metrics['eval/violation']:.0f}"
                                                     if "eval/violation" in metrics else ""))
-    print(f"{'step':>4} {'warm cost':>9} {'|grad| warm':>11} {'iters':>5} {'action':>7} {'plan end x[0]':>14} "
-          f"{'reward':>7}  next obs")
+    print(f"{'step':>4} {'warm cost':>9} {'|grad| warm':>11} {'iters':>5} {'action':>7} {'plan cost':>9} "
+          f"{'at means':>9} {'plan end x[0]':>14} {'reward':>7}  next obs")
     for step, row in enumerate(rows):
         end = f"{row['plan_mean'][-1][0]:.2f} +- {row['plan_std'][-1][0]:.2f}"
         print(f"{step:>4} {row['warm_cost']:>9.4f} {row['warm_gradient_norm']:>11.2e} {row['iterations']:>5} "
-              f"{row['action'][0]:>7.2f} {end:>14} {row['reward']:>7.3f}  {np.round(row['next_obs'], 2).tolist()}")
+              f"{row['action'][0]:>7.2f} {row['plan_cost']:>9.4f} {row['plan_cost_at_means']:>9.4f} {end:>14} "
+              f"{row['reward']:>7.3f}  {np.round(row['next_obs'], 2).tolist()}")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "gp_mpc_trace.json").write_text(json.dumps(
         {"config": str(name), "seed": cfg.seed, "trial": args.trial, "overrides": args.overrides,

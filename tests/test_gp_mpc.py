@@ -512,4 +512,10 @@ def test_the_trace_benchmark_replays_a_runs_trial(tmp_path, monkeypatch):
         for step in trace["steps"]:
             assert np.shape(step["plan"]) == (3, 1) and step["plan"][0] == step["action"]
             assert np.shape(step["plan_mean"]) == (3, 4) and np.min(step["plan_std"]) > 0
+            # The plan's cost at its predicted means, spread dropped, is the env's reward summed
+            # over those states (the tip's formula, not the moments' matrices).
+            means = torch.tensor(step["plan_mean"], dtype=torch.float64)
+            reward = TASKS["cartpole_pilco_wall"].reward_fn(None, None, means)
+            assert step["plan_cost_at_means"] == pytest.approx(-float(reward.sum()), rel=1e-9)
+            assert 0 < step["plan_cost"] <= 3
         assert trace["metrics"]["gp_mpc/iterations_mean"] == rows[trial]["gp_mpc/iterations_mean"]
