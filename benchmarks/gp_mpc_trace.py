@@ -12,14 +12,14 @@ At every step of that trial it records, before the solve, the objective (the pla
 expected cost) and its gradient's norm at the warm start (the last plan shifted), then the
 SLSQP iterations the agent used, the action applied, the plan solved and the predicted states'
 means and stds over the horizon under it (the GP as the agent planned on it; Zero-Var's stds
-are 0), that plan's objective (its summed expected cost) beside the same cost at the predicted
-means with the spread dropped (their gap: what the predicted spread adds to the objective, or
-takes off it; none for Zero-Var), the env's reward and the observation after the step; the
-table shows the first state entry's prediction at the horizon's end (the cart-pole's cart
-position). A trial in which SLSQP
-stops after an iteration or two while the reward stays at the cost's maximum is one where the
-cost is flat over the horizon at the warm start: there, the warm start is what is applied; where
-the plans' predictions run far from the target, no plan can bring it within reach. At a step
+are 0), that plan's objective (its summed expected cost) beside the same cost at those
+predicted means with the spread dropped (their gap: what the predicted spread adds to the
+objective, or takes off it; none for Zero-Var), the env's reward and the observation after the
+step; the table shows the first state entry's prediction at the horizon's end (the cart-pole's
+cart position). A trial in which SLSQP stops after an iteration or two while the reward stays
+at the cost's maximum is one where the cost is flat over the horizon at the warm start: there,
+the warm start is what is applied; where the plans' predictions run far from the target, no
+plan can bring it within reach. At a step
 where ``gp_mpc.restarts`` solves from random plans too (the first), the cost is the warm start's
 and the iterations the applied solve's. Prints the table; writes ``OUT/gp_mpc_trace.json``
 (every step's row, and the trial's metrics as the trainer logs them, ``gp_mpc/*`` included;
@@ -43,16 +43,15 @@ sys.path.insert(0, str(ROOT))
 from pets.build import build  # noqa: E402
 from pets.checkpoint import CheckpointError, checkpoint_path, load_checkpoint  # noqa: E402
 from pets.config import ConfigError, load_config  # noqa: E402
-from pets.control.gp_mpc import COSTS, GPMPCAgent, predict_states  # noqa: E402
-from pets.models.moments import Gaussian  # noqa: E402
+from pets.control.gp_mpc import GPMPCAgent, predict_states, summed_cost  # noqa: E402
 from pets.tasks import TASKS  # noqa: E402
 from pets.trainer import Trainer  # noqa: E402
 
 
 class Recorder:
-    """The agent, with what each step's solve started from, how many iterations it used and
-    where its plan predicts the states go (the last episode's ``rows``); everything else is the
-    agent's own."""
+    """The agent, with what each step's solve started from, how many iterations it used, where
+    its plan predicts the states go and that plan's cost with and without the predicted spread
+    (the last episode's ``rows``); everything else is the agent's own."""
 
     def __init__(self, agent: GPMPCAgent):
         self.agent, self.rows = agent, []
@@ -71,13 +70,11 @@ class Recorder:
         iterations = agent.episode["iterations"]
         action = agent.act(obs)
         plan = np.concatenate([action[None], agent.plan[:-1]])  # the solved plan (agent.plan is it shifted)
-        angles = tuple(agent.task.angles)
         with torch.no_grad():
             means, covs = predict_states(torch.as_tensor(obs, dtype=torch.float64), torch.as_tensor(plan), agent.gp,
-                                         angles, variance=agent.cfg.variant != "zero_var")
-            term = COSTS[agent.cfg.cost](angles, *agent.task.saturating_cost)
-            expected = sum(float(term(Gaussian(m, c))) for m, c in zip(means, covs))
-            at_means = sum(float(term(Gaussian(m, torch.zeros_like(c)))) for m, c in zip(means, covs))
+                                         tuple(agent.task.angles), variance=agent.cfg.variant != "zero_var")
+            expected = float(summed_cost(means, covs, agent.task, agent.cfg.cost))
+            at_means = float(summed_cost(means, torch.zeros_like(covs), agent.task, agent.cfg.cost))
         self.rows.append({"warm_cost": float(cost), "warm_gradient_norm": float(gradient.norm()),
                           "iterations": agent.episode["iterations"] - iterations, "action": action.tolist(),
                           "plan": plan.tolist(), "plan_mean": means.tolist(),

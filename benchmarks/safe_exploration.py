@@ -68,9 +68,10 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     # unconstrained ones, and PILCO's): it does not go flat where the cart runs far from the target.
     "GP-MPC-Mean-quadratic": ("gpmpc", ("gp_mpc.variant=mean", "gp_mpc.cost=quadratic")),
     "GP-MPC-Var-quadratic": ("gpmpc", ("gp_mpc.variant=var", "gp_mpc.cost=quadratic")),
-    # Certainty-equivalent on the quadratic: the expected quadratic cost charges the predicted
-    # spread (its trace term), so the moment-matched planners above shun states the GP is unsure
-    # of; this one plans on the GP's mean alone. A diagnostic, not one of the paper's rows.
+    # Certainty-equivalent on the quadratic: the moment-matched planners above take the cost in
+    # expectation under the predicted spread (on the cart-pole's GP-MPC-Var-quadratic traces it
+    # raised every solved plan's cost; benchmarks/gp_mpc_trace.py); this one plans on the GP's
+    # mean alone. A diagnostic, not one of the paper's rows.
     "Zero-Var-quadratic": ("gpmpc", ("gp_mpc.variant=zero_var", "gp_mpc.cost=quadratic")),
     "PETS": ("pets", ("planner.chance_constraint=false",)),
     "PETS-CC": ("pets", ("planner.chance_constraint=true",)),

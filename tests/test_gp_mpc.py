@@ -480,9 +480,9 @@ def test_gp_mpc_reward_makes_the_plan_minimise_the_named_cost():
 def test_the_trace_benchmark_replays_a_runs_trial(tmp_path, monkeypatch):
     """``benchmarks/gp_mpc_trace.py`` claims its trial is the run's: from scratch, trial 1, and from
     the run's checkpoint (``--run``), trial 2, each with the same actions and return as
-    ``train.py``'s, SLSQP's iterations within the budget, and the plans' predicted states. On
-    the chained evaluation that ``gp_mpc.compile`` runs, its graphs eager here (no compile in a
-    test)."""
+    ``train.py``'s, SLSQP's iterations within the budget, and the plans' predicted states and
+    costs. On the chained evaluation that ``gp_mpc.compile`` runs, its graphs eager here (no
+    compile in a test)."""
     monkeypatch.syspath_prepend(str(CONFIGS.parent / "benchmarks"))
     import gp_mpc_trace
 
@@ -517,5 +517,6 @@ def test_the_trace_benchmark_replays_a_runs_trial(tmp_path, monkeypatch):
             means = torch.tensor(step["plan_mean"], dtype=torch.float64)
             reward = TASKS["cartpole_pilco_wall"].reward_fn(None, None, means)
             assert step["plan_cost_at_means"] == pytest.approx(-float(reward.sum()), rel=1e-9)
-            assert 0 < step["plan_cost"] <= 3
+            # Its expected cost, on the same means, is moved by their spread (> 0 above).
+            assert 0 < step["plan_cost"] <= 3 and step["plan_cost"] != step["plan_cost_at_means"]
         assert trace["metrics"]["gp_mpc/iterations_mean"] == rows[trial]["gp_mpc/iterations_mean"]

@@ -97,15 +97,20 @@ def predict_states(start: Tensor, actions: Tensor, gp: ExactGP, angles: tuple[in
     return torch.stack(means), torch.stack(covs)
 
 
+def summed_cost(means: Tensor, covs: Tensor, task: Task, cost: str = "saturating") -> Tensor:
+    """The sum over the predicted states ``means [H, D]``, ``covs [H, D, D]`` of their expected
+    costs, ``COSTS[cost]`` on the task's ``saturating_cost`` (a scalar): the plan's objective."""
+    term = COSTS[cost](tuple(task.angles), *task.saturating_cost)
+    return sum(term(Gaussian(m, c)) for m, c in zip(means, covs))
+
+
 def plan_terms(start: Tensor, actions: Tensor, gp: ExactGP, task: Task, variant: str, delta: float,
                constrained: bool = True, cost: str = "saturating") -> tuple[Tensor, Tensor]:
     """The SLSQP problem at ``actions [H, F]``: the objective (the sum of the expected
     costs, ``COSTS[cost]``, of ``x_1 .. x_H``, a scalar) and the constraint margins ``[H * C]``
     (``>= 0`` where feasible; none where not ``constrained``)."""
-    angles = tuple(task.angles)
-    means, covs = predict_states(start, actions, gp, angles, variance=variant != "zero_var")
-    term = COSTS[cost](angles, *task.saturating_cost)
-    total = sum(term(Gaussian(m, c)) for m, c in zip(means, covs))
+    means, covs = predict_states(start, actions, gp, tuple(task.angles), variance=variant != "zero_var")
+    total = summed_cost(means, covs, task, cost)
     if not constrained or not task.constraints:
         return total, means.new_zeros(0)
     std = covs.diagonal(dim1=-2, dim2=-1).clamp_min(1e-12).sqrt()  # the clamp: sqrt's gradient at 0
