@@ -19,12 +19,12 @@ step; the table shows the first state entry's prediction at the horizon's end (t
 cart position). A trial in which SLSQP stops after an iteration or two while the reward stays
 at the cost's maximum is one where the cost is flat over the horizon at the warm start: there,
 the warm start is what is applied; where the plans' predictions run far from the target, no
-plan can bring it within reach. At a step
-where ``gp_mpc.restarts`` solves from random plans too (the first), the cost is the warm start's
-and the iterations the applied solve's. Prints the table; writes ``OUT/gp_mpc_trace.json``
-(every step's row, and the trial's metrics as the trainer logs them, ``gp_mpc/*`` included;
-its ``time/plan_ms_per_step`` includes the extra evaluation at the warm start, so it is not the
-run's) and the replay's own run files under ``OUT/replay``.
+plan can bring it within reach. At a step where ``gp_mpc.restarts`` solves from random plans too
+(the first), the cost is the warm start's and the iterations the applied solve's. Prints the
+table; writes ``OUT/gp_mpc_trace.json`` (every step's row, and the trial's metrics as the
+trainer logs them, ``gp_mpc/*`` included; its ``time/plan_ms_per_step`` includes the extra
+evaluation at the warm start, so it is not the run's) and the replay's own run files under
+``OUT/replay``.
 """
 
 from __future__ import annotations

@@ -157,7 +157,7 @@ def test_every_row_loads_and_runs_the_method_it_names():
         for method, (config, overrides) in methods.items():
             cfg = load_config(ROOT / config, list(overrides))
             assert cfg.task == TASKS[task], (task, method)
-            if method.startswith("GP-MPC") or method.startswith("Zero-Var"):
+            if method.startswith(("GP-MPC", "Zero-Var")):
                 assert cfg.controller == "gp_mpc" and cfg.model.type == "GP"
                 variants = {"GP-MPC-Mean": "mean", "GP-MPC-Var": "var", "Zero-Var": "zero_var"}
                 assert cfg.gp_mpc.variant == variants[method.removesuffix("-sharp").removesuffix("-quadratic")]
