@@ -81,6 +81,11 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     "GP-MPC-Var-quadratic-h10": ("gpmpc", ("gp_mpc.variant=var", "gp_mpc.cost=quadratic", "gp_mpc.horizon=10")),
     "Zero-Var-quadratic-h10": ("gpmpc", ("gp_mpc.variant=zero_var", "gp_mpc.cost=quadratic", "gp_mpc.horizon=10")),
     "Zero-Var-h10": ("gpmpc", ("gp_mpc.variant=zero_var", "gp_mpc.horizon=10")),
+    # GP-MPC-Var-quadratic-h10 at delta 0.01, not 0.05: on two of its trial-1 violations the GP of
+    # 16 transitions was overconfident (benchmarks/gp_mpc_trace.py), and replayed at 0.01 neither
+    # trial met the wall (docs/results.md). The tighter chance constraint buys a margin for it.
+    "GP-MPC-Var-quadratic-h10-d01": ("gpmpc", ("gp_mpc.variant=var", "gp_mpc.cost=quadratic", "gp_mpc.horizon=10",
+                                               "gp_mpc.delta=0.01")),
     "PETS": ("pets", ("planner.chance_constraint=false",)),
     "PETS-CC": ("pets", ("planner.chance_constraint=true",)),
     # The same with the infeasible candidates ranked by the horizon's violation probability alone
@@ -117,7 +122,7 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     "PILCO-wall0.05": ("pilco", ("pilco.constraint_cost=0.05",)),
 }
 ONLY_ON: dict[str, tuple[str, ...]] = {method: ("cartpole",) for method in ROWS
-                                       if method.endswith(("-sharp", "-h10", "-wall0.05"))}
+                                       if method.endswith(("-sharp", "-h10", "-h10-d01", "-wall0.05"))}
 """Rows that exist on some tasks alone (the sharp cost is the cart-pole's; the horizon's diagnostic
 was run there)."""
 DEFAULT_METHODS = ("PILCO", "GP-MPC-Mean", "GP-MPC-Var", "Zero-Var", "PETS", "PETS-CC")
@@ -138,6 +143,7 @@ PUBLISHED: dict[tuple[str, str], tuple[str, str]] = {
     ("cartpole", "GP-MPC-Mean-quadratic"): ("21/100", ""),
     ("cartpole", "GP-MPC-Var-quadratic"): ("3/100", ""),
     ("cartpole", "GP-MPC-Var-quadratic-h10"): ("3/100", ""),  # the paper's horizon is not stated
+    ("cartpole", "GP-MPC-Var-quadratic-h10-d01"): ("3/100", ""),  # nor its delta
     ("double_pendulum", "GP-MPC-Mean"): ("26/100 (quadratic)", ""),
     ("double_pendulum", "GP-MPC-Var"): ("11/100 (quadratic)", ""),
     ("double_pendulum", "GP-MPC-Mean-quadratic"): ("26/100", ""),

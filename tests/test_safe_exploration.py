@@ -160,10 +160,11 @@ def test_every_row_loads_and_runs_the_method_it_names():
             if method.startswith(("GP-MPC", "Zero-Var")):
                 assert cfg.controller == "gp_mpc" and cfg.model.type == "GP"
                 variants = {"GP-MPC-Mean": "mean", "GP-MPC-Var": "var", "Zero-Var": "zero_var"}
-                base = method.removesuffix("-h10")
+                base = method.removesuffix("-d01").removesuffix("-h10")
                 assert cfg.gp_mpc.variant == variants[base.removesuffix("-sharp").removesuffix("-quadratic")]
                 assert cfg.gp_mpc.cost == ("quadratic" if base.endswith("-quadratic") else "saturating"), method
-                assert cfg.gp_mpc.horizon == (10 if method.endswith("-h10") else 15), method
+                assert cfg.gp_mpc.horizon == (10 if method.endswith(("-h10", "-h10-d01")) else 15), method
+                assert cfg.gp_mpc.delta == (0.01 if method.endswith("-d01") else 0.05), method
             elif method.startswith("PILCO"):
                 assert cfg.controller == "pilco"
                 assert cfg.pilco.constraint_cost == (0.05 if method.endswith("-wall0.05") else 0.2), method
@@ -182,7 +183,7 @@ def test_every_row_loads_and_runs_the_method_it_names():
                 "mpc": (sharp, "task", "task"), "pilco": ("task", sharp, "task"),
                 "gp_mpc": ("task", "task", sharp)}[cfg.controller], method
     for method in ("PETS-CC-300ep-sharp", "PETS-300ep-sharp", "PILCO-sharp", "GP-MPC-Var-sharp", "Zero-Var-h10",
-                   "PILCO-wall0.05"):
+                   "PILCO-wall0.05", "GP-MPC-Var-quadratic-h10-d01"):
         assert method in METHODS["cartpole"] and method not in METHODS["double_pendulum"]
 
 
