@@ -110,6 +110,12 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     # at 10 steps than at 15 on both costs (the -h10 rows above), and this row asks whether the
     # shorter horizon does the same for the sampling planner, on the task's own cost.
     "PETS-CC-300ep-h10": ("pets", ("planner.chance_constraint=true", *LONG_FIT, "planner.horizon=10")),
+    # The same with planner.delta=0, not 0.05: no particle of the 20 may cross where one may. Its
+    # violations came in trials 1-4, on an ensemble fit to one to four trials (docs/results.md),
+    # and this row asks whether the stricter constraint keeps those off the wall, as delta 0.01
+    # did for GP-MPC-Var-quadratic-h10 on two of its seeds.
+    "PETS-CC-300ep-h10-d0": ("pets", ("planner.chance_constraint=true", *LONG_FIT, "planner.horizon=10",
+                                      "planner.delta=0.0")),
     # PILCO and GP-MPC-Var on the same sharp cost (its analytic form), so that issue 14's bar
     # (chance-constrained PETS at 90% success in no more trials than PILCO) can be read with
     # every method planning on one cost.
@@ -122,7 +128,7 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     "PILCO-wall0.05": ("pilco", ("pilco.constraint_cost=0.05",)),
 }
 ONLY_ON: dict[str, tuple[str, ...]] = {method: ("cartpole",) for method in ROWS
-                                       if method.endswith(("-sharp", "-h10", "-h10-d01", "-wall0.05"))}
+                                       if method.endswith(("-sharp", "-h10", "-h10-d01", "-h10-d0", "-wall0.05"))}
 """Rows that exist on some tasks alone (the sharp cost is the cart-pole's; the horizon's diagnostic
 was run there)."""
 DEFAULT_METHODS = ("PILCO", "GP-MPC-Mean", "GP-MPC-Var", "Zero-Var", "PETS", "PETS-CC")

@@ -176,14 +176,16 @@ def test_every_row_loads_and_runs_the_method_it_names():
                                                                       (50, 5)), method
                 assert cfg.planner.iterations == (8 if method.endswith("-8it") else 4), method
                 assert cfg.planner.refine.steps == (20 if method.endswith("-refine") else 0), method
-                assert cfg.planner.horizon == (10 if method.endswith("-h10") else
+                assert cfg.planner.delta == (0.0 if method.endswith("-d0") else 0.05), method
+                assert cfg.planner.horizon == (10 if method.endswith(("-h10", "-h10-d0")) else
                                                {"cartpole": 20, "double_pendulum": 15}[task]), method
             sharp = "sharp" if method.endswith("-sharp") else "task"
             assert (cfg.planner.reward, cfg.pilco.reward, cfg.gp_mpc.reward) == {
                 "mpc": (sharp, "task", "task"), "pilco": ("task", sharp, "task"),
                 "gp_mpc": ("task", "task", sharp)}[cfg.controller], method
     for method in ("PETS-CC-300ep-sharp", "PETS-300ep-sharp", "PILCO-sharp", "GP-MPC-Var-sharp", "Zero-Var-h10",
-                   "PILCO-wall0.05", "GP-MPC-Var-quadratic-h10-d01"):
+                   "PILCO-wall0.05", "GP-MPC-Var-quadratic-h10-d01",
+                   "PETS-CC-300ep-h10-d0"):
         assert method in METHODS["cartpole"] and method not in METHODS["double_pendulum"]
 
 
