@@ -128,7 +128,7 @@ ROWS: dict[str, tuple[str, tuple[str, ...]]] = {  # method: (its config's suffix
     "PILCO-wall0.05": ("pilco", ("pilco.constraint_cost=0.05",)),
 }
 ONLY_ON: dict[str, tuple[str, ...]] = {method: ("cartpole",) for method in ROWS
-                                       if method.endswith(("-sharp", "-h10", "-h10-d01", "-h10-d0", "-wall0.05"))}
+                                       if any(tag in method for tag in ("-sharp", "-h10", "-wall0.05"))}
 """Rows that exist on some tasks alone (the sharp cost is the cart-pole's; the horizon's diagnostic
 was run there)."""
 DEFAULT_METHODS = ("PILCO", "GP-MPC-Mean", "GP-MPC-Var", "Zero-Var", "PETS", "PETS-CC")

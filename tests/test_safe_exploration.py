@@ -163,7 +163,7 @@ def test_every_row_loads_and_runs_the_method_it_names():
                 base = method.removesuffix("-d01").removesuffix("-h10")
                 assert cfg.gp_mpc.variant == variants[base.removesuffix("-sharp").removesuffix("-quadratic")]
                 assert cfg.gp_mpc.cost == ("quadratic" if base.endswith("-quadratic") else "saturating"), method
-                assert cfg.gp_mpc.horizon == (10 if method.endswith(("-h10", "-h10-d01")) else 15), method
+                assert cfg.gp_mpc.horizon == (10 if "-h10" in method else 15), method
                 assert cfg.gp_mpc.delta == (0.01 if method.endswith("-d01") else 0.05), method
             elif method.startswith("PILCO"):
                 assert cfg.controller == "pilco"
@@ -177,7 +177,7 @@ def test_every_row_loads_and_runs_the_method_it_names():
                 assert cfg.planner.iterations == (8 if method.endswith("-8it") else 4), method
                 assert cfg.planner.refine.steps == (20 if method.endswith("-refine") else 0), method
                 assert cfg.planner.delta == (0.0 if method.endswith("-d0") else 0.05), method
-                assert cfg.planner.horizon == (10 if method.endswith(("-h10", "-h10-d0")) else
+                assert cfg.planner.horizon == (10 if "-h10" in method else
                                                {"cartpole": 20, "double_pendulum": 15}[task]), method
             sharp = "sharp" if method.endswith("-sharp") else "task"
             assert (cfg.planner.reward, cfg.pilco.reward, cfg.gp_mpc.reward) == {
